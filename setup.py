@@ -1,0 +1,28 @@
+"""Package discovery for the mapped source folders (see pyproject.toml for everything else)."""
+
+from setuptools import find_packages, setup
+
+# Source folder -> installed package. drivers/, fusion/ and modelers/ sit at the repository top level
+# (the product's layout) but install as headrig.drivers etc., so no generic top-level names land in
+# site-packages.
+ROOTS = {
+    "headrig": "headrig",
+    "headrig.drivers": "drivers",
+    "headrig.fusion": "fusion",
+    "headrig.modelers": "modelers",
+}
+
+packages: list[str] = []
+package_dir: dict[str, str] = {}
+for name, folder in ROOTS.items():
+    package_dir[name] = folder
+    packages.append(name)
+    for sub in find_packages(folder):
+        packages.append(f"{name}.{sub}")
+        package_dir[f"{name}.{sub}"] = f"{folder}/{sub.replace('.', '/')}"
+
+setup(
+    packages=packages,
+    package_dir=package_dir,
+    package_data={"headrig": ["data/*", "data/**/*", "py.typed"]},
+)
