@@ -1,0 +1,201 @@
+"""Rigid transforms, quaternions and a time-aware transform buffer (a small, pure tf2).
+
+Conventions: quaternions are ``(x, y, z, w)``; a pose ``T_parent_child`` maps points from ``child`` into
+``parent`` (``p_parent = R @ p_child + t``); roll-pitch-yaw is ROS ``rpy`` (fixed axes X, Y, Z).
+Rotation arithmetic goes through :class:`scipy.spatial.transform.Rotation`.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from headrig.messages import FrameTransform, Odometry, PoseStamped, TransformBatch
+
+
+def quat_from_rpy_deg(rpy_deg: Iterable[float]) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of ROS roll-pitch-yaw angles in degrees."""
+    q = Rotation.from_euler("xyz", list(rpy_deg), degrees=True).as_quat()
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def rpy_deg_from_quat(q_xyzw: Iterable[float]) -> tuple[float, float, float]:
+    r = Rotation.from_quat(list(q_xyzw)).as_euler("xyz", degrees=True)
+    return (float(r[0]), float(r[1]), float(r[2]))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RigidTransform:
+    """``p_parent = rotation @ p_child + translation`` (rotation 3×3, translation in metres)."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+
+    @staticmethod
+    def identity() -> RigidTransform:
+        return RigidTransform(np.eye(3), np.zeros(3))
+
+    @staticmethod
+    def from_xyzw(translation: Iterable[float], q_xyzw: Iterable[float]) -> RigidTransform:
+        return RigidTransform(Rotation.from_quat(list(q_xyzw)).as_matrix(), np.asarray(list(translation), float))
+
+    @staticmethod
+    def from_matrix(matrix: np.ndarray) -> RigidTransform:
+        m = np.asarray(matrix, dtype=float)
+        return RigidTransform(m[:3, :3].copy(), m[:3, 3].copy())
+
+    def matrix(self) -> np.ndarray:
+        out = np.eye(4)
+        out[:3, :3] = self.rotation
+        out[:3, 3] = self.translation
+        return out
+
+    def quat_xyzw(self) -> tuple[float, float, float, float]:
+        q = Rotation.from_matrix(self.rotation).as_quat()
+        return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+    def inverse(self) -> RigidTransform:
+        rt = self.rotation.T
+        return RigidTransform(rt, -rt @ self.translation)
+
+    def __matmul__(self, other: RigidTransform) -> RigidTransform:
+        return RigidTransform(self.rotation @ other.rotation, self.rotation @ other.translation + self.translation)
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Transform N×3 points (any float dtype) from child into parent."""
+        pts = np.asarray(points, dtype=float)
+        return pts @ self.rotation.T + self.translation
+
+
+def transform_from_message(tf: FrameTransform) -> RigidTransform:
+    return RigidTransform.from_xyzw(tf.translation_m, tf.rotation_xyzw)
+
+
+class TransformBuffer:
+    """Static and time-stamped transforms between named frames, looked up at any stamp.
+
+    Dynamic transforms are interpolated (slerp + linear) between the two nearest stamps and held at the
+    ends for up to ``extrapolation_ns``; asking outside that raises ``LookupError`` rather than guessing.
+    Frames form a tree (each child has one parent), as in tf2.
+    """
+
+    def __init__(self, history_ns: int = 120_000_000_000, extrapolation_ns: int = 200_000_000) -> None:
+        self._static: dict[str, tuple[str, RigidTransform]] = {}
+        self._dynamic: dict[str, tuple[str, list[int], list[RigidTransform]]] = {}
+        self.history_ns = history_ns
+        self.extrapolation_ns = extrapolation_ns
+
+    def add(self, tf: FrameTransform, static: bool = False) -> None:
+        rigid = transform_from_message(tf)
+        if static:
+            self._static[tf.child_frame] = (tf.parent_frame, rigid)
+            return
+        parent, stamps, values = self._dynamic.setdefault(tf.child_frame, (tf.parent_frame, [], []))
+        if parent != tf.parent_frame:
+            raise ValueError(
+                f"frame {tf.child_frame!r} has parent {parent!r}; a transform from {tf.parent_frame!r} "
+                "would make the frame graph a non-tree")
+        if stamps and tf.stamp_ns <= stamps[-1]:
+            i = bisect.bisect_left(stamps, tf.stamp_ns)
+            if i < len(stamps) and stamps[i] == tf.stamp_ns:
+                values[i] = rigid
+                return
+            stamps.insert(i, tf.stamp_ns)
+            values.insert(i, rigid)
+        else:
+            stamps.append(tf.stamp_ns)
+            values.append(rigid)
+        cutoff = stamps[-1] - self.history_ns
+        if stamps[0] < cutoff:
+            k = bisect.bisect_left(stamps, cutoff)
+            del stamps[:k]
+            del values[:k]
+
+    def add_message(self, message: object) -> bool:
+        """Take a TransformBatch, Odometry or PoseStamped (world→head); False if it carries no transform."""
+        if isinstance(message, TransformBatch):
+            for tf in message.transforms:
+                self.add(tf, static=message.static)
+            return True
+        if isinstance(message, Odometry):
+            self.add(FrameTransform(message.stamp_ns, message.frame_id, message.child_frame_id,
+                                    message.position_m, message.orientation_xyzw))
+            return True
+        return False
+
+    def add_pose(self, pose: PoseStamped, child_frame: str) -> None:
+        self.add(FrameTransform(pose.stamp_ns, pose.frame_id, child_frame, pose.position_m,
+                                pose.orientation_xyzw))
+
+    def frames(self) -> set[str]:
+        out = set(self._static) | set(self._dynamic)
+        out |= {p for p, _ in self._static.values()} | {p for p, _, _ in self._dynamic.values()}
+        return out
+
+    def _parent_link(self, child: str, stamp_ns: int) -> tuple[str, RigidTransform] | None:
+        if child in self._static:
+            return self._static[child]
+        entry = self._dynamic.get(child)
+        if entry is None:
+            return None
+        parent, stamps, values = entry
+        return parent, self._interpolate(child, stamps, values, stamp_ns)
+
+    def _interpolate(self, child: str, stamps: list[int], values: list[RigidTransform],
+                     stamp_ns: int) -> RigidTransform:
+        if not stamps:
+            raise LookupError(f"no transform for frame {child!r}")
+        i = bisect.bisect_left(stamps, stamp_ns)
+        if i < len(stamps) and stamps[i] == stamp_ns:
+            return values[i]
+        if i == 0 or i == len(stamps):
+            edge = 0 if i == 0 else len(stamps) - 1
+            if abs(stamps[edge] - stamp_ns) > self.extrapolation_ns:
+                raise LookupError(
+                    f"frame {child!r} known from {stamps[0]} to {stamps[-1]} ns; asked at {stamp_ns} ns")
+            return values[edge]
+        t0, t1 = stamps[i - 1], stamps[i]
+        a = (stamp_ns - t0) / (t1 - t0)
+        v0, v1 = values[i - 1], values[i]
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([v0.rotation, v1.rotation])))
+        rotation = slerp([a]).as_matrix()[0]
+        return RigidTransform(rotation, (1 - a) * v0.translation + a * v1.translation)
+
+    def _chain_to_root(self, frame: str, stamp_ns: int) -> list[tuple[str, RigidTransform]]:
+        chain: list[tuple[str, RigidTransform]] = [(frame, RigidTransform.identity())]
+        current, acc = frame, RigidTransform.identity()
+        seen = {frame}
+        while True:
+            link = self._parent_link(current, stamp_ns)
+            if link is None:
+                return chain
+            parent, rigid = link
+            if parent in seen:
+                raise LookupError(f"transform cycle through {parent!r}")
+            seen.add(parent)
+            acc = rigid @ acc
+            chain.append((parent, acc))
+            current = parent
+
+    def lookup(self, target: str, source: str, stamp_ns: int) -> RigidTransform:
+        """``T_target_source`` at ``stamp_ns``: maps points in ``source`` into ``target``."""
+        if target == source:
+            return RigidTransform.identity()
+        up_source = self._chain_to_root(source, stamp_ns)
+        up_target = self._chain_to_root(target, stamp_ns)
+        target_index = {name: rigid for name, rigid in up_target}
+        for name, t_name_source in up_source:
+            if name in target_index:
+                return target_index[name].inverse() @ t_name_source
+        raise LookupError(f"no transform chain between {target!r} and {source!r}")
+
+    def can_lookup(self, target: str, source: str, stamp_ns: int) -> bool:
+        try:
+            self.lookup(target, source, stamp_ns)
+            return True
+        except LookupError:
+            return False
