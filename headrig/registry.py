@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "salvage": "headrig.cli.salvage",
     "bench": "headrig.cli.bench",
     "decode": "headrig.cli.decode",
+    "eval": "headrig.cli.eval",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
