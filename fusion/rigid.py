@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -204,10 +205,14 @@ def _residuals_sq(rot: np.ndarray, t: np.ndarray, x: np.ndarray, y: np.ndarray,
                   info: np.ndarray | None) -> np.ndarray:
     """Squared residuals (H, N) of hypotheses (H, 3, 3), (H, 3) on points (N, 3); ``info`` (N, 3, 3) is the
     inverse residual covariance for Mahalanobis distances (None: Euclidean)."""
-    e = y[None] - (np.einsum("hij,nj->hni", rot, x) + t[:, None, :])
+    e = y[None] - (np.matmul(x[None], np.swapaxes(rot, 1, 2)) + t[:, None, :])
+    e0, e1, e2 = e[..., 0], e[..., 1], e[..., 2]
     if info is None:
-        return np.einsum("hni,hni->hn", e, e)
-    return np.einsum("hni,nij,hnj->hn", e, info, e)
+        return e0 * e0 + e1 * e1 + e2 * e2
+    # eᵀ Λ e written out over the 6 distinct entries of the symmetric Λ (much faster than einsum)
+    a = info
+    return (a[:, 0, 0] * e0 * e0 + a[:, 1, 1] * e1 * e1 + a[:, 2, 2] * e2 * e2
+            + 2.0 * (a[:, 0, 1] * e0 * e1 + a[:, 0, 2] * e0 * e2 + a[:, 1, 2] * e1 * e2))
 
 
 def _triangle_ok(src: np.ndarray, min_area: float) -> np.ndarray:
@@ -226,9 +231,9 @@ def _gauss_newton_mahalanobis(rot: np.ndarray, t: np.ndarray, x: np.ndarray, y: 
         jac = np.zeros((len(x), 3, 6))
         jac[:, :, :3] = _skew(rx)  # d e / d ω for R ← exp(ω) R
         jac[:, :, 3:] = -np.eye(3)
-        jt_info = np.einsum("nki,nkl->nil", jac, info)
-        hessian = np.einsum("nil,nlj->ij", jt_info, jac)
-        gradient = np.einsum("nil,nl->i", jt_info, e)
+        jt_info = np.matmul(np.swapaxes(jac, 1, 2), info)
+        hessian = np.matmul(jt_info, jac).sum(axis=0)
+        gradient = np.matmul(jt_info, e[:, :, None]).sum(axis=0)[:, 0]
         try:
             delta = -np.linalg.solve(hessian, gradient)
         except np.linalg.LinAlgError:
@@ -243,6 +248,7 @@ def _gauss_newton_mahalanobis(rot: np.ndarray, t: np.ndarray, x: np.ndarray, y: 
 def lmeds_rigid(source: np.ndarray, target: np.ndarray, *,
                 covariances: np.ndarray | None = None,
                 rotation: np.ndarray | None = None,
+                extra_rotation: np.ndarray | None = None,
                 rng: np.random.Generator | None = None,
                 outlier_fraction: float = 0.5, confidence: float = 0.999,
                 max_hypotheses: int = 300, min_triangle_area: float = 1e-4,
@@ -252,6 +258,8 @@ def lmeds_rigid(source: np.ndarray, target: np.ndarray, *,
     * 3-point hypotheses from Walker's closed form; with ``rotation`` given (e.g. the IMU's rotation
       since the last frame) 1-point translation hypotheses ``t = y − R x`` instead (7 samples reach
       P = 0.99 at 50 % outliers instead of 35).
+    * ``extra_rotation`` (a rotation *prior*, e.g. the IMU's, that may be slightly off) adds 1-point
+      hypotheses under it to the 3-point ones; the median decides which kind wins.
     * Residuals are 3-D distances, or Mahalanobis distances when ``covariances`` (N, 3, 3) of each pair's
       residual (source + target point noise) are given — stereo depth noise grows with Z², so this stops
       far points from dominating. Either way they are 3-D norms: σ̂ uses :data:`LMEDS_SCALE` [3] = 0.650.
@@ -283,12 +291,20 @@ def lmeds_rigid(source: np.ndarray, target: np.ndarray, *,
         rots = np.broadcast_to(rot_known, (len(idx), 3, 3))
         ts = y[idx] - x[idx] @ rot_known.T
     else:
-        samples = np.stack([rng.choice(n, size=3, replace=False) for _ in range(2 * m)])
+        samples = rng.integers(0, n, size=(2 * m, 3))
+        distinct = (samples[:, 0] != samples[:, 1]) & (samples[:, 0] != samples[:, 2]) & (samples[:, 1] != samples[:, 2])
+        samples = samples[distinct]
         keep = _triangle_ok(x[samples], min_triangle_area) & _triangle_ok(y[samples], min_triangle_area)
         samples = samples[keep][:m]
         if len(samples) == 0:
             raise ValueError("LMedS: every minimal sample is degenerate (points nearly collinear)")
         rots, ts = rigid_dual_quaternion_batch(x[samples], y[samples])
+        if extra_rotation is not None:
+            r_prior = np.asarray(extra_rotation, dtype=float)
+            idx = rng.choice(n, size=min(lmeds_hypotheses_needed(1, outlier_fraction, confidence), n),
+                             replace=False)
+            rots = np.concatenate([rots, np.broadcast_to(r_prior, (len(idx), 3, 3))])
+            ts = np.concatenate([ts, y[idx] - x[idx] @ r_prior.T])
     res_sq = _residuals_sq(rots, ts, x, y, info)
     medians = np.median(res_sq, axis=1)
     best = int(np.argmin(medians))
@@ -371,12 +387,13 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
                                observations: np.ndarray, camera: StereoCamera, *,
                                rotation_prior: np.ndarray | None = None, prior_sigma_rad: float = 0.01,
                                sigma_px: float = 0.5, huber_px: float = 1.5,
-                               max_evaluations: int = 30) -> tuple[np.ndarray, np.ndarray]:
+                               max_evaluations: int = 30, return_covariance: bool = False) -> Any:
     """Refine ``p_cur = R p_prev + t`` on the reprojection error of ``points_prev`` (N×3, previous left
     optical frame) against ``observations`` (N×3 ``(u_left, v, u_right)`` in the current rectified pair).
 
     Huber loss at ``huber_px``; ``rotation_prior`` (the IMU's) adds a residual ``log(R R_priorᵀ) / σ``.
-    Returns the refined rotation and translation.
+    Returns the refined rotation and translation (and, with ``return_covariance``, the 6×6 covariance of
+    the left perturbation ``(rotvec, Δt)``, from the Gauss-Newton Hessian at the solution).
     """
     x = np.asarray(points_prev, dtype=float)
     obs = np.asarray(observations, dtype=float)
@@ -384,9 +401,15 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
     t0 = np.asarray(translation, dtype=float)
     prior = None if rotation_prior is None else Rotation.from_matrix(rotation_prior)
 
-    def residuals(params: np.ndarray) -> np.ndarray:
+    f, b = camera.focal_px, camera.baseline_m
+    n = len(x)
+
+    def transform(params: np.ndarray) -> tuple[Rotation, np.ndarray]:
         rot = Rotation.from_rotvec(params[:3]) * Rotation.from_matrix(r0)
-        p = x @ rot.as_matrix().T + (t0 + params[3:])
+        return rot, x @ rot.as_matrix().T + (t0 + params[3:])
+
+    def residuals(params: np.ndarray) -> np.ndarray:
+        rot, p = transform(params)
         z = np.maximum(p[:, 2], 1e-3)  # a point behind the camera gets a large, finite error
         proj = camera.project(np.column_stack([p[:, :2], z]))
         res = ((proj - obs) / sigma_px).reshape(-1)
@@ -394,7 +417,40 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
             res = np.concatenate([res, (rot * prior.inv()).as_rotvec() / prior_sigma_rad])
         return res
 
-    sol = least_squares(residuals, np.zeros(6), method="trf", loss="huber", f_scale=huber_px / sigma_px,
-                        max_nfev=max_evaluations, x_scale=np.array([1e-2, 1e-2, 1e-2, 1e-2, 1e-2, 1e-2]))
+    def jacobian(params: np.ndarray) -> np.ndarray:
+        # left perturbation: d p / d ω ≈ −[p − t]× (exact at ω = 0, which is where it matters)
+        rot, p = transform(params)
+        z = np.maximum(p[:, 2], 1e-3)
+        inv_z = 1.0 / z
+        d_proj = np.zeros((n, 3, 3))  # d (u, v, u_r) / d p
+        d_proj[:, 0, 0] = f * inv_z
+        d_proj[:, 0, 2] = -f * p[:, 0] * inv_z**2
+        d_proj[:, 1, 1] = f * inv_z
+        d_proj[:, 1, 2] = -f * p[:, 1] * inv_z**2
+        d_proj[:, 2, 0] = f * inv_z
+        d_proj[:, 2, 2] = (-f * p[:, 0] + f * b) * inv_z**2
+        d_p = np.zeros((n, 3, 6))
+        d_p[:, :, :3] = -_skew(p - (t0 + params[3:]))
+        d_p[:, :, 3:] = np.eye(3)
+        jac = (d_proj @ d_p).reshape(3 * n, 6) / sigma_px
+        if prior is not None:
+            jac = np.vstack([jac, np.hstack([np.eye(3) / prior_sigma_rad, np.zeros((3, 3))])])
+        return jac
+
+    sol = least_squares(residuals, np.zeros(6), jac=jacobian, method="trf", loss="huber",
+                        f_scale=huber_px / sigma_px, max_nfev=max_evaluations)
     rot = (Rotation.from_rotvec(sol.x[:3]) * Rotation.from_matrix(r0)).as_matrix()
-    return rot, t0 + sol.x[3:]
+    t = t0 + sol.x[3:]
+    if not return_covariance:
+        return rot, t
+    jac = jacobian(sol.x)
+    # robust-loss weights make the covariance honest about down-weighted observations
+    res = residuals(sol.x)
+    k = huber_px / sigma_px
+    w = np.where(np.abs(res) <= k, 1.0, k / np.maximum(np.abs(res), 1e-12))
+    hessian = jac.T @ (jac * w[:, None])
+    try:
+        cov = np.linalg.inv(hessian)
+    except np.linalg.LinAlgError:
+        cov = np.full((6, 6), np.nan)
+    return rot, t, cov
