@@ -419,7 +419,7 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
 
     def jacobian(params: np.ndarray) -> np.ndarray:
         # left perturbation: d p / d ω ≈ −[p − t]× (exact at ω = 0, which is where it matters)
-        rot, p = transform(params)
+        _rot, p = transform(params)
         z = np.maximum(p[:, 2], 1e-3)
         inv_z = 1.0 / z
         d_proj = np.zeros((n, 3, 3))  # d (u, v, u_r) / d p

@@ -124,7 +124,7 @@ class VoConfig:
     def scaled(self, width: int) -> VoConfig:
         """Pixel parameters for an image ``width`` px wide (they are given for 640 px)."""
         s = width / 640.0
-        window = max(11, int(round(self.klt_window_px * s)) | 1)
+        window = max(11, round(self.klt_window_px * s) | 1)
         return _replace(self, klt_window_px=window,
                         min_feature_distance_px=max(4.0, self.min_feature_distance_px * s))
 
@@ -234,6 +234,8 @@ class VoFrame:
     stage_ms: dict[str, float] = field(default_factory=dict)
     linear_velocity_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
     angular_velocity_radps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: why vision failed, for a fallback frame
+    reason: str = ""
 
 
 @dataclass
@@ -292,6 +294,7 @@ class StereoOdometry:
         self._last_motion_rect = RigidTransform.identity()  # T_prev_cur (for the no-IMU prediction)
         self.frames = 0
         self.fallbacks = 0
+        self.last_failure = ""
 
     @property
     def pose_world_head(self) -> RigidTransform | None:
@@ -333,7 +336,7 @@ class StereoOdometry:
         pyramid = self._pyramid(left_r)
         stages["pyramid"] = _lap(t)
         t = time.perf_counter()
-        pts_cur, alive = self._track(pyramid, r_prev_cur)
+        pts_cur, alive = self._track(pyramid, r_prev_cur, self._predict(r_prev_cur))
         stages["klt"] = _lap(t)
         self._pts = pts_cur[alive]
         self._kf_points = self._kf_points[alive]
@@ -384,7 +387,7 @@ class StereoOdometry:
         lin_vel = self.t_head_rect.rotation @ motion_prev_cur.translation / dt_s
         ang_vel = self.t_head_rect.rotation @ Rotation.from_matrix(motion_prev_cur.rotation).as_rotvec() / dt_s
         return VoFrame(stamp_ns, t_world_head, status, self._head_cov(cov), len(self._pts), inliers, make_kf,
-                       points_head, stages, lin_vel, ang_vel)
+                       points_head, stages, lin_vel, ang_vel, self.last_failure if status != STATUS_OK else "")
 
     # ------------------------------------------------------------------ first frame
 
@@ -417,15 +420,33 @@ class StereoOdometry:
         # OpenCV's Python binding cannot take prebuilt pyramids in calcOpticalFlowPyrLK: keep the image
         return image
 
-    def _track(self, pyramid: np.ndarray, r_prev_cur: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _predict(self, r_prev_cur: np.ndarray) -> np.ndarray:
+        """Where each feature should appear now: its keyframe 3-D point moved by the predicted motion (the
+        IMU's rotation, the last frame's translation) and projected; features without a 3-D point (or
+        behind the camera) use the infinite homography ``K R_cur_prev K⁻¹``, which is exact for distant
+        points and needs no depth."""
+        pts = self._pts.astype(np.float64)
+        h = self.k_rect @ r_prev_cur.T @ np.linalg.inv(self.k_rect)
+        guess = cv2.perspectiveTransform(pts.reshape(-1, 1, 2), h).reshape(-1, 2) if len(pts) else pts
+        kf = self._kf
+        if kf is None or self._pose_world_rect is None or len(pts) == 0:
+            return guess.astype(np.float32)
+        t_prev_kf = self._pose_world_rect.inverse() @ kf.pose_world_rect
+        predicted_motion = RigidTransform(r_prev_cur, self._last_motion_rect.translation)  # T_prev_cur
+        t_cur_kf = predicted_motion.inverse() @ t_prev_kf
+        p_cur = t_cur_kf.apply(self._kf_points)
+        ok = np.isfinite(p_cur[:, 2]) & (p_cur[:, 2] > 0.1)
+        if np.any(ok):
+            proj = self.camera.project(p_cur[ok])
+            guess[ok] = proj[:, :2]
+        return guess.astype(np.float32)
+
+    def _track(self, pyramid: np.ndarray, r_prev_cur: np.ndarray,
+               guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
         pts = self._pts
         if len(pts) == 0 or self._prev_pyramid is None:
             return pts, np.zeros(len(pts), bool)
-        # a point at infinity seen at x moves to K R_cur_prev K⁻¹ x (the rotation-only prediction)
-        h = self.k_rect @ r_prev_cur.T @ np.linalg.inv(self.k_rect)
-        guess = cv2.perspectiveTransform(pts.reshape(-1, 1, 2).astype(np.float64), h).reshape(-1, 2)
-        guess = guess.astype(np.float32)
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, cfg.klt_iterations, 0.01)
         win = (cfg.klt_window_px, cfg.klt_window_px)
         p0 = pts.reshape(-1, 1, 2).astype(np.float32)
@@ -452,9 +473,9 @@ class StereoOdometry:
         cells = cfg.grid_cols * cfg.grid_rows
         per_cell = max(1, math.ceil(cfg.max_features / cells))
         mask = np.full((height, width), 255, np.uint8)
-        radius = max(1, int(round(cfg.min_feature_distance_px)))
+        radius = max(1, round(cfg.min_feature_distance_px))
         for x, y in existing:
-            cv2.circle(mask, (int(round(x)), int(round(y))), radius, 0, -1)
+            cv2.circle(mask, (round(x), round(y)), radius, 0, -1)
         border = cfg.klt_window_px // 2 + 2
         mask[:border] = 0
         mask[-border:] = 0
@@ -534,11 +555,11 @@ class StereoOdometry:
         """``T_kf_cur`` (rectified frames), its 6×6 covariance (rectified-kf frame) and the inlier mask."""
         cfg = self.config
         if match is None:
-            return None
+            return self._fail("no features tracked")
         ok = np.asarray(match.valid, bool) & np.isfinite(self._kf_points[:, 2])
         n = int(ok.sum())
         if n < max(cfg.min_inliers, 6):
-            return None
+            return self._fail(f"{n} features with depth in both the keyframe and this frame")
         x = self._kf_points[ok]
         y = np.asarray(match.points_m)[ok]
         # prior R_cur_kf: the accumulated rotation since the keyframe
@@ -549,10 +570,10 @@ class StereoOdometry:
             fit = rigid.lmeds_rigid(x, y, covariances=cov, rng=self.rng,
                                     outlier_fraction=cfg.lmeds_outlier_fraction, confidence=cfg.lmeds_confidence,
                                     extra_rotation=r_cur_kf_prior if use_prior else None)
-        except ValueError:
-            return None
+        except ValueError as exc:
+            return self._fail(str(exc))
         if fit.inlier_count < cfg.min_inliers:
-            return None
+            return self._fail(f"LMedS kept {fit.inlier_count} of {n} correspondences")
         rot, trans = fit.rotation, fit.translation
         obs_all = np.column_stack([self._pts[ok], self._pts[ok][:, 0] - np.asarray(match.disparity_px)[ok]])
         inl = fit.inliers
@@ -566,20 +587,20 @@ class StereoOdometry:
                 rot, trans, x[inl], obs_all[inl], self.camera,
                 rotation_prior=r_cur_kf_prior if use_prior else None, prior_sigma_rad=prior_sigma,
                 sigma_px=cfg.pixel_sigma_px, return_covariance=True)
-            # re-select inliers on reprojection error after the refinement (2-D residual norms)
-            proj = self.camera.project(x @ rot.T + trans)
-            err = np.linalg.norm((proj - obs_all)[:, [0, 1]], axis=1) + np.abs((proj - obs_all)[:, 2])
-            gate = 3.0 * max(cfg.pixel_sigma_px, rigid.LMEDS_SCALE[2] * float(np.sqrt(np.median(err[inl] ** 2))))
-            inl = inl & (err < gate) | (err < 0.5 * gate)
+            # re-select inliers on the stereo reprojection residual (u_l, v, u_r: a 3-vector in pixels, so
+            # the χ₃ constant and gate), robust scale over all correspondences
+            err = np.linalg.norm(self.camera.project(x @ rot.T + trans) - obs_all, axis=1)
+            sigma = rigid.LMEDS_SCALE[3] * float(np.sqrt(np.median(err**2)))
+            inl = err < rigid.CHI_GATE_99[3] * max(sigma, cfg.pixel_sigma_px)
         # sanity: the motion must be physically plausible and agree with the IMU
         if np.linalg.norm(trans) > cfg.max_speed_mps * max(elapsed_s, dt_s) + 0.05:
-            return None
+            return self._fail(f"implausible jump of {np.linalg.norm(trans):.2f} m in {max(elapsed_s, dt_s):.2f} s")
         if use_prior:
             disagreement = Rotation.from_matrix(rot @ r_cur_kf_prior.T).magnitude()
             if disagreement > math.radians(cfg.imu_max_disagreement_deg):
-                return None
+                return self._fail(f"vision rotation {math.degrees(disagreement):.1f}° away from the IMU's")
         if int(inl.sum()) < cfg.min_inliers:
-            return None
+            return self._fail(f"{int(inl.sum())} of {n} correspondences fit after refinement")
         t_cur_kf = RigidTransform(rot, trans)
         t_kf_cur = t_cur_kf.inverse()
         if rel_cov is None:
@@ -592,6 +613,11 @@ class StereoOdometry:
         mask = np.zeros(len(self._pts), bool)
         mask[np.flatnonzero(ok)[inl]] = True
         return t_kf_cur, cov6, mask
+
+    def _fail(self, reason: str) -> Any:
+        """Record why vision failed; returns None (the caller's "not solved")."""
+        self.last_failure = reason
+        return None
 
     # ------------------------------------------------------------------ outputs
 

@@ -69,8 +69,7 @@ def _texture(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
     out = np.zeros((height, width), np.float32)
     for octave, weight in ((1, 1.0), (2, 0.8), (4, 0.6), (8, 0.5), (16, 0.4)):
         h, w = max(2, height // octave), max(2, width // octave)
-        noise = rng.standard_normal((h, w)).astype(np.float32)
-        noise = cv2.GaussianBlur(noise, (0, 0), 1.2)
+        noise = cv2.GaussianBlur(rng.standard_normal((h, w)).astype(np.float32), (0, 0), 1.2)
         out += weight * cv2.resize(noise, (width, height), interpolation=cv2.INTER_CUBIC)
     blobs = np.zeros_like(out)
     for _ in range(max(1, width * height // 4000)):
@@ -89,8 +88,8 @@ class TexturedScene:
         self.rects = rects
         self.texel_m = texel_m
         rng = np.random.default_rng(seed)
-        textures = [_texture(rng, max(8, int(math.ceil(r.size_u / texel_m)) + 2),
-                             max(8, int(math.ceil(r.size_v / texel_m)) + 2)) for r in rects]
+        textures = [_texture(rng, max(8, math.ceil(r.size_u / texel_m) + 2),
+                             max(8, math.ceil(r.size_v / texel_m) + 2)) for r in rects]
         # pack into an atlas: one row per texture (simple, and a remap can address it)
         width = max(t.shape[1] for t in textures)
         self._offsets_y = np.cumsum([0] + [t.shape[0] for t in textures[:-1]]).astype(np.float32)
@@ -130,16 +129,16 @@ class TexturedScene:
 
 def room_scene(name: str, seed: int) -> tuple[TexturedScene, np.ndarray, np.ndarray]:
     """``(scene, room_lo, room_hi)`` for a named layout: ``"room"`` (6×5×2.6 m, two boxes) or
-    ``"hall"`` (10×4×3 m, pillars)."""
+    ``"hall"`` (10×5×3 m, two pillars the walk passes about 1 m from, a low cabinet)."""
     if name == "room":
         lo, hi = np.array([0.0, 0.0, 0.0]), np.array([6.0, 5.0, 2.6])
         furniture = [(np.array([0.3, 0.3, 0.0]), np.array([1.1, 1.5, 0.8])),
                      (np.array([4.6, 3.8, 0.0]), np.array([5.7, 4.7, 1.9]))]
     elif name == "hall":
-        lo, hi = np.array([0.0, 0.0, 0.0]), np.array([10.0, 4.0, 3.0])
-        furniture = [(np.array([3.2, 1.8, 0.0]), np.array([3.6, 2.2, 3.0])),
-                     (np.array([6.6, 1.8, 0.0]), np.array([7.0, 2.2, 3.0])),
-                     (np.array([0.2, 3.2, 0.0]), np.array([1.4, 3.8, 0.9]))]
+        lo, hi = np.array([0.0, 0.0, 0.0]), np.array([10.0, 5.0, 3.0])
+        furniture = [(np.array([3.2, 2.3, 0.0]), np.array([3.6, 2.7, 3.0])),
+                     (np.array([6.4, 2.3, 0.0]), np.array([6.8, 2.7, 3.0])),
+                     (np.array([0.2, 4.2, 0.0]), np.array([1.4, 4.8, 0.9]))]
     else:
         raise ValueError(f"unknown scene {name!r} (known: room, hall)")
     rects = _box_faces(lo, hi, inward=True)
@@ -187,11 +186,14 @@ class WalkTrajectory:
 
 
 def walk_trajectory(lo: np.ndarray, hi: np.ndarray, seed: int, duration_s: float = 20.0,
-                    speed_mps: float = 1.1, head_turn_deg: float = 30.0) -> WalkTrajectory:
-    """A person walking a rounded loop 1 m inside the room, looking around as they go.
+                    speed_mps: float = 1.1, head_turn_deg: float = 30.0, glance_deg: float = 50.0,
+                    glance_every_s: float = 4.0, glance_duration_s: float = 0.8) -> WalkTrajectory:
+    """A person walking a loop about 1.2 m inside the room, looking around as they go.
 
-    Heading follows the path; the head adds a left-right look (±``head_turn_deg`` at ~0.2 Hz, peaks near
-    60 °/s), a nod (±8°), a little roll, a 2 cm step bob at 1.8 Hz and a 1.6 m eye height.
+    Heading follows the path; the head adds a slow left-right look (±``head_turn_deg`` at ~0.2 Hz),
+    quick glances (``glance_deg`` out and back within ``glance_duration_s`` every ``glance_every_s``:
+    peaks near 200 °/s, as when someone turns to look at a sound), a nod (±8°), a little roll, a 2 cm
+    step bob at 1.8 Hz and a 1.6 m eye height.
     """
     rng = np.random.default_rng(seed)
     centre = (lo[:2] + hi[:2]) / 2
@@ -222,6 +224,12 @@ def walk_trajectory(lo: np.ndarray, hi: np.ndarray, seed: int, duration_s: float
     heading = np.unwrap(np.arctan2(vel[:, 1], vel[:, 0]))
     heading = np.convolve(np.pad(heading, 50, mode="edge"), np.ones(101) / 101, mode="valid")
     yaw = heading + np.radians(head_turn_deg) * np.sin(2 * np.pi * f_look * times + ph[1])
+    if glance_deg > 0 and glance_every_s > 0:
+        for start_s in np.arange(rng.uniform(1.0, glance_every_s), duration_s, glance_every_s):
+            # a raised-cosine bump: out and back, smooth at both ends
+            x = (times - start_s) / glance_duration_s
+            bump = np.where((x >= 0) & (x <= 1), 0.5 * (1 - np.cos(2 * np.pi * np.clip(x, 0, 1))), 0.0)
+            yaw = yaw + rng.choice([-1.0, 1.0]) * np.radians(glance_deg) * bump
     pitch = np.radians(8.0) * np.sin(2 * np.pi * f_nod * times + ph[2]) + np.radians(5.0)  # looks a bit down
     roll = np.radians(3.0) * np.sin(2 * np.pi * 0.9 * times + ph[3])
     rotations = Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll]))
