@@ -218,7 +218,8 @@ class RemoteEvent:
 
     ``value`` is 1 = pressed, 0 = released, 2 = autorepeat. ``stamp_ns`` is the kernel's event time mapped
     onto the host UNIX clock. ``buttons`` is the state of every key the remote has (``button_names`` order),
-    which is what ``sensor_msgs/Joy`` records.
+    which is what ``sensor_msgs/Joy`` records; ``button_codes`` their Linux key codes. Fill both: the Joy
+    channel's metadata lists them, so a replay can tell which key changed.
     """
 
     stamp_ns: int
@@ -229,6 +230,7 @@ class RemoteEvent:
     device: str = "remote"
     button_names: tuple[str, ...] = ()
     buttons: tuple[int, ...] = ()
+    button_codes: tuple[int, ...] = ()
 
     @property
     def pressed(self) -> bool:

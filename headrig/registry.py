@@ -3,7 +3,8 @@ benchmarks and modelers.
 
 Entries are ``"module:attribute"`` strings imported on first use, so ``headrig --help`` does not pay for
 OpenCV. Third-party packages add entries through entry points in the groups ``headrig.devices``,
-``headrig.commands``, ``headrig.decoders``, ``headrig.benches`` and ``headrig.modelers``.
+``headrig.commands``, ``headrig.decoders``, ``headrig.benches``, ``headrig.modelers`` and
+``headrig.replay_stages``.
 """
 
 from __future__ import annotations
@@ -43,12 +44,23 @@ BENCHES: dict[str, str] = {
 #: mode name -> Modeler class (see headrig.modeling)
 MODELERS: dict[str, str] = {}
 
+#: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
+#: order: name -> module with ``add_arguments(parser)`` and ``create(args) -> Stage | None`` (None = not
+#: asked for). A stage is what headrig.pipeline.Pipeline runs (``handle(envelope, emit)``, ``close(emit)``).
+REPLAY_STAGES: dict[str, str] = {}
+
+#: stages the daemon (`headrig run`) runs live on the bus: name -> callable(rig: RigConfig) returning
+#: None (not configured) or (stage, input message types); each runs as a headrig.pipeline.BusStage.
+LIVE_STAGES: dict[str, str] = {}
+
 _GROUPS = {
     "headrig.devices": DEVICE_KINDS,
     "headrig.commands": COMMANDS,
     "headrig.decoders": DECODERS,
     "headrig.benches": BENCHES,
     "headrig.modelers": MODELERS,
+    "headrig.replay_stages": REPLAY_STAGES,
+    "headrig.live_stages": LIVE_STAGES,
 }
 _plugins_loaded = False
 

@@ -1,0 +1,1 @@
+"""The ``headrig`` command line (subcommands come from :data:`headrig.registry.COMMANDS`)."""

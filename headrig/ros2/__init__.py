@@ -1,0 +1,1 @@
+"""ROS 2 message mapping (CDR via rosbags) for MCAP files."""
