@@ -55,9 +55,8 @@ def test_pacing_holds_within_5_percent_over_10_s_of_data(tmp_path: Path, speed: 
     path = write_log(tmp_path / "pace.mcap", envs)  # 10 s at 125 Hz
     arrivals: list[float] = []
     replay = Replay(lambda env: arrivals.append(time.monotonic()), path, speed=speed)
-    t0 = time.monotonic()
     stats = replay.run()
-    wall = time.monotonic() - t0
+    wall = arrivals[-1] - arrivals[0]
     expected = 10.0 / speed
     assert stats.published == 1251
     assert abs(wall - expected) / expected < 0.05, (wall, expected)
