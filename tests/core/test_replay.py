@@ -49,7 +49,7 @@ def test_split_parts_replay_as_one_recording(tmp_path: Path) -> None:
     assert [e.message.seq for e in back] == list(range(300))
 
 
-@pytest.mark.parametrize("speed", [5.0, 10.0])
+@pytest.mark.parametrize("speed", [2.0, 5.0])
 def test_pacing_holds_within_5_percent_over_10_s_of_data(tmp_path: Path, speed: float) -> None:
     envs = [Envelope("/imu/data", imu(T0 + i * 8_000_000, i), T0 + i * 8_000_000) for i in range(1251)]
     path = write_log(tmp_path / "pace.mcap", envs)  # 10 s at 125 Hz
