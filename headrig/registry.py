@@ -104,7 +104,10 @@ def validate_device_options(dev: DeviceConfig, where: str) -> Any:
     """Check a device entry's ``options`` against its kind's ``Options`` dataclass; return the options."""
     from headrig.config import dataclass_from_table
 
-    cls = device_class(dev.kind)
+    try:
+        cls = device_class(dev.kind)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
     options_cls = getattr(cls, "Options", None)
     if options_cls is None:
         if dev.options:

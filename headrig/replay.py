@@ -115,7 +115,7 @@ class _McapFile:
                     self.contents.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Attachment):
                     self.contents.attachments.append(rec)
-            log.warning("%s is cut off (%s): reading every complete record up to the cut; "
+            log.info("%s is cut off (%s): reading every complete record up to the cut; "
                         "run `headrig salvage %s` to repair it", path, self.contents.truncation_reason, path)
 
     @property
@@ -397,6 +397,7 @@ class ReplayStats:
     skipped: dict[str, int] = field(default_factory=dict)
     decode_errors: dict[str, int] = field(default_factory=dict)
     truncated: bool = False
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def log_duration_s(self) -> float:
@@ -437,9 +438,7 @@ class Replay:
         self._stop = True
 
     def run(self) -> ReplayStats:
-        stats = ReplayStats(truncated=self.reader.truncated)
-        for w in self.reader.warnings:
-            log.warning("%s", w)
+        stats = ReplayStats(truncated=self.reader.truncated, warnings=list(self.reader.warnings))
         span = _log_span(self.reader)
         t_wall0 = time.monotonic()
         log0: int | None = None

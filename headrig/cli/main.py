@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _setup_logging(verbose: int, quiet: bool) -> None:
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
-    logging.basicConfig(level=level, format="headrig: %(levelname)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=level, format="headrig: %(levelname)s: %(message)s", stream=sys.stderr, force=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

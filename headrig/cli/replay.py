@@ -128,6 +128,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"{r.mode:12s} {status:12s} {json.dumps(body, sort_keys=True)}  ({timed.seconds * 1000:.1f} ms)")
             for f in timed.files:
                 print(f"    wrote {f}")
+    for warning in stats.warnings:
+        print(f"headrig: warning: {warning}", file=sys.stderr)
     for mode, why in session.unavailable.items():
         print(f"headrig: warning: mode {mode!r} was switched on but has no modeler ({why})", file=sys.stderr)
     if stats.skipped:
