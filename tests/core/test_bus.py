@@ -71,7 +71,7 @@ def test_a_failing_consumer_keeps_going_and_counts() -> None:
     bus = Bus()
     seen: list[int] = []
 
-    def handle(env) -> None:  # noqa: ANN001
+    def handle(env) -> None:
         if env.message % 2:
             raise ValueError("odd")
         seen.append(env.message)

@@ -25,7 +25,7 @@ def _log(path: Path, n: int = 500) -> Path:
     return write_log(path, envs, metadata={"recording": {"rig": "x"}})
 
 
-def test_info_json(tmp_path: Path, cli) -> None:  # noqa: ANN001
+def test_info_json(tmp_path: Path, cli) -> None:
     path = _log(tmp_path / "a.mcap")
     res = cli("info", path, "--json")
     assert res.code == 0, res
@@ -37,7 +37,7 @@ def test_info_json(tmp_path: Path, cli) -> None:  # noqa: ANN001
     assert info["truncated"] is False
 
 
-def test_info_of_a_cut_off_file_says_so(tmp_path: Path, cli) -> None:  # noqa: ANN001
+def test_info_of_a_cut_off_file_says_so(tmp_path: Path, cli) -> None:
     data = _log(tmp_path / "a.mcap", 3000).read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) * 2 // 3])
@@ -47,7 +47,7 @@ def test_info_of_a_cut_off_file_says_so(tmp_path: Path, cli) -> None:  # noqa: A
     assert json.loads(res.out)["truncated"] is True
 
 
-def test_salvage_exit_codes(tmp_path: Path, cli) -> None:  # noqa: ANN001
+def test_salvage_exit_codes(tmp_path: Path, cli) -> None:
     path = _log(tmp_path / "a.mcap", 3000)
     assert cli("salvage", path, "-o", tmp_path / "whole.mcap").code == 0
     cut = tmp_path / "b.mcap.active"
@@ -58,7 +58,7 @@ def test_salvage_exit_codes(tmp_path: Path, cli) -> None:  # noqa: ANN001
     assert report["output"].endswith("b.mcap") and report["messages"] > 0 and not report["complete"]
 
 
-def test_errors_are_one_line_exit_1(tmp_path: Path, cli) -> None:  # noqa: ANN001
+def test_errors_are_one_line_exit_1(tmp_path: Path, cli) -> None:
     notmcap = tmp_path / "x.mcap"
     notmcap.write_text("not a recording")
     for args in (("info", notmcap), ("replay", notmcap), ("salvage", notmcap), ("info", tmp_path / "nope.mcap"),
@@ -69,18 +69,18 @@ def test_errors_are_one_line_exit_1(tmp_path: Path, cli) -> None:  # noqa: ANN00
         assert "Traceback" not in res.err
 
 
-def test_usage_errors_exit_2(cli) -> None:  # noqa: ANN001
+def test_usage_errors_exit_2(cli) -> None:
     assert cli("frobnicate").code == 2
     assert cli("info").code == 2
     assert cli("replay", "x.mcap", "--speed", "fast").code == 2
 
 
-def test_replay_with_unknown_modeler_is_a_clear_error(tmp_path: Path, cli) -> None:  # noqa: ANN001
+def test_replay_with_unknown_modeler_is_a_clear_error(tmp_path: Path, cli) -> None:
     res = cli("replay", _log(tmp_path / "a.mcap"), "--modeler", "teapot")
     assert res.code == 1 and "unknown modeler 'teapot'" in res.err
 
 
-def test_replay_record_writes_a_new_recording(tmp_path: Path, cli) -> None:  # noqa: ANN001
+def test_replay_record_writes_a_new_recording(tmp_path: Path, cli) -> None:
     src = _log(tmp_path / "a.mcap")
     res = cli("replay", src, "--record", tmp_path / "again.mcap", "--no-progress")
     assert res.code == 0, res
@@ -89,7 +89,7 @@ def test_replay_record_writes_a_new_recording(tmp_path: Path, cli) -> None:  # n
     assert {c["topic"] for c in json.loads(res.out)["channels"]} == {"/imu/data", "/laser/horizontal/scan"}
 
 
-def test_cut_off_active_file_replays_with_warning(tmp_path: Path, cli) -> None:  # noqa: ANN001
+def test_cut_off_active_file_replays_with_warning(tmp_path: Path, cli) -> None:
     w = McapLogWriter(tmp_path / "live.mcap", fsync=False)
     for i in range(2000):
         t = T0 + i * 8_000_000

@@ -26,7 +26,7 @@ def imports_of(path: Path) -> list[tuple[int, str]]:
     return out
 
 
-def violations(folder: str, check) -> list[str]:  # noqa: ANN001
+def violations(folder: str, check) -> list[str]:
     bad = []
     for path in sorted((REPO / folder).rglob("*.py")):
         for line, name in imports_of(path):
