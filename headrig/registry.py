@@ -31,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "salvage": "headrig.cli.salvage",
     "bench": "headrig.cli.bench",
     "decode": "headrig.cli.decode",
+    "batch": "headrig.cli.batch",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
