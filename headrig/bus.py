@@ -121,6 +121,23 @@ class Subscription:
             self._cond.notify_all()
             return envelope
 
+    def get_many(self, max_items: int = 256, timeout: float | None = None) -> list[Envelope]:
+        """Everything queued (up to ``max_items``) in one go; waits up to ``timeout`` s for the first.
+
+        One lock round-trip per batch instead of per message: what a busy writer thread wants.
+        """
+        with self._cond:
+            if not self._queue:
+                if self._closed:
+                    return []
+                self._cond.wait_for(lambda: self._queue or self._closed, timeout)
+            n = min(max_items, len(self._queue))
+            out = [self._queue.popleft() for _ in range(n)]
+            self.delivered += n
+            if n:
+                self._cond.notify_all()
+            return out
+
     def __iter__(self) -> Iterator[Envelope]:
         while True:
             envelope = self.get()

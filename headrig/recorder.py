@@ -360,19 +360,19 @@ class Recorder:
         cpu0 = time.thread_time()
         try:
             while True:
-                envelope = self._sub.get(timeout=0.2)
-                if envelope is None:
+                batch = self._sub.get_many(256, timeout=0.2)
+                if not batch:
                     if self._sub.closed and self._sub.pending() == 0:
                         break
                     self._housekeeping(None)
                     continue
-                ex = excluded_cache.get(envelope.topic)
-                if ex is None:
-                    ex = excluded_cache[envelope.topic] = self._excluded(envelope.topic)
-                if ex:
-                    continue
-                self._handle(envelope)
-                self._housekeeping(envelope.log_time_ns)
+                for envelope in batch:
+                    ex = excluded_cache.get(envelope.topic)
+                    if ex is None:
+                        ex = excluded_cache[envelope.topic] = self._excluded(envelope.topic)
+                    if not ex:
+                        self._handle(envelope)
+                        self._housekeeping(envelope.log_time_ns)
         except RecordingError as exc:
             self._fail(exc)
         finally:
