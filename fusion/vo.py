@@ -356,9 +356,11 @@ class StereoOdometry:
         if solved is None:
             status = STATUS_IMU_FALLBACK if imu_rotation is not None else STATUS_HOLD
             self.fallbacks += 1
-            # rotation from the IMU (or none), zero translation since the previous frame
-            motion = RigidTransform(r_prev_cur if imu_rotation is not None else np.eye(3), np.zeros(3))
-            pose = self._pose_world_rect @ motion
+            # rotation from the IMU (or none) and zero translation *of the head* since the previous frame
+            # (the camera, ahead of the head's origin, swings along the lever arm)
+            r_head = self.t_head_rect.rotation @ r_prev_cur @ self.t_rect_head.rotation
+            head_motion = RigidTransform(r_head if imu_rotation is not None else np.eye(3), np.zeros(3))
+            pose = self._pose_world_rect @ self.t_rect_head @ head_motion @ self.t_head_rect
             cov = self._cov.copy()
             cov[:3, :3] += np.eye(3) * (cfg.max_speed_mps * dt_s) ** 2
             cov[3:, 3:] += np.eye(3) * math.radians(cfg.imu_rotation_sigma_deg * 10) ** 2

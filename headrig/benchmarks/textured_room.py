@@ -160,6 +160,8 @@ class WalkTrajectory:
     _times: np.ndarray
 
     def pose(self, t_s: float) -> RigidTransform:
+        """The head pose; before t = 0 the person stands still at the starting pose."""
+        t_s = max(t_s, 0.0)
         i = int(np.clip(np.searchsorted(self._times, t_s) - 1, 0, len(self._times) - 2))
         a = (t_s - self._times[i]) / (self._times[i + 1] - self._times[i])
         r0, r1 = self._rotations[i], self._rotations[i + 1]
@@ -167,13 +169,15 @@ class WalkTrajectory:
         return RigidTransform(rot.as_matrix(), np.asarray(self._pos(t_s)))
 
     def velocity(self, t_s: float) -> np.ndarray:
-        return np.asarray(self._pos(t_s, 1))
+        return np.asarray(self._pos(t_s, 1)) if t_s >= 0 else np.zeros(3)
 
     def acceleration(self, t_s: float) -> np.ndarray:
-        return np.asarray(self._pos(t_s, 2))
+        return np.asarray(self._pos(t_s, 2)) if t_s >= 0 else np.zeros(3)
 
     def angular_velocity_body(self, t_s: float) -> np.ndarray:
         """Head-frame angular rate (rad/s)."""
+        if t_s < 0:
+            return np.zeros(3)
         dt = 1e-3
         r0 = Rotation.from_matrix(self.pose(t_s - dt).rotation)
         r1 = Rotation.from_matrix(self.pose(t_s + dt).rotation)
@@ -248,15 +252,18 @@ class ImuModel:
 
 
 def imu_samples(traj: WalkTrajectory, seed: int, model: ImuModel = ImuModel(),
-                t_head_imu: RigidTransform | None = None, t0_ns: int = 0) -> list[ImuSample]:
-    """IMU readings along the trajectory (IMU frame = head frame unless ``t_head_imu`` is given)."""
+                t_head_imu: RigidTransform | None = None, t0_ns: int = 0,
+                lead_in_s: float = 1.0) -> list[ImuSample]:
+    """IMU readings along the trajectory (IMU frame = head frame unless ``t_head_imu`` is given),
+    starting ``lead_in_s`` before t = 0 while the person still stands (the IMU runs before the cameras)."""
     rng = np.random.default_rng(seed + 1000)
     r_head_imu = np.eye(3) if t_head_imu is None else t_head_imu.rotation
     bias = rng.normal(size=3)
     bias *= model.gyro_bias_radps / np.linalg.norm(bias)
     out = []
+    first = -round(lead_in_s * model.rate_hz)
     n = int(traj.duration_s * model.rate_hz)
-    for k in range(n + 1):
+    for k in range(first, n + 1):
         t = k / model.rate_hz
         pose = traj.pose(t)
         omega_head = traj.angular_velocity_body(t)
@@ -264,7 +271,8 @@ def imu_samples(traj: WalkTrajectory, seed: int, model: ImuModel = ImuModel(),
         accel_head = pose.rotation.T @ accel_world
         gyro = r_head_imu.T @ omega_head + bias + rng.normal(scale=model.gyro_noise_radps, size=3)
         accel = r_head_imu.T @ accel_head + rng.normal(scale=model.accel_noise_mps2, size=3)
-        out.append(ImuSample(t0_ns + round(t * 1e9), "imu", tuple(accel.tolist()), tuple(gyro.tolist()), seq=k))
+        out.append(ImuSample(t0_ns + round(t * 1e9), "imu", tuple(accel.tolist()), tuple(gyro.tolist()),
+                             seq=k - first))
     return out
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,28 +49,46 @@ def make_stereo(width: int, height: int, rig: tr.StereoRig) -> SparseStereo:
     return SparseStereo(calib)
 
 
-def run_sequence(scene_name: str, seed: int, resolution: str = "qvga", duration_s: float = 20.0,
-                 use_imu: bool = True, config: VoConfig | None = None, threads: int = 1) -> SequenceRun:
-    """Render a walk through ``scene_name`` and run the VO on it (IMU seeding on or off)."""
-    cv2.setNumThreads(threads)
+@dataclass
+class RenderedSequence:
+    """Rendered stereo frames of a walk plus its IMU stream (render once, run the VO several ways)."""
+
+    name: str
+    rig: tr.StereoRig
+    fps: float
+    frames: list[tr.StereoFrame]
+    imu: list[Any]
+
+
+def render_sequence(scene_name: str, seed: int, resolution: str = "qvga", duration_s: float = 20.0,
+                    **walk: Any) -> RenderedSequence:
+    """Render a walk through ``scene_name`` (``walk``: options of :func:`textured_room.walk_trajectory`)."""
     width, height, fps = RESOLUTIONS[resolution]
     scene, lo, hi = tr.room_scene(scene_name, seed)
-    traj = tr.walk_trajectory(lo, hi, seed, duration_s=duration_s + 1.0)
+    traj = tr.walk_trajectory(lo, hi, seed, duration_s=duration_s + 1.0, **walk)
     rig = tr.StereoRig(width, height)
-    imu = tr.imu_samples(traj, seed)
-    gyro = GyroIntegrator()
-    cfg = config or VoConfig(use_imu=use_imu, seed=seed)
-    if config is not None and config.use_imu != use_imu:
-        import dataclasses
+    frames = list(tr.stereo_frames(scene, traj, rig, fps, duration_s=duration_s))
+    return RenderedSequence(f"{scene_name}/{resolution}/seed{seed}", rig, fps, frames, tr.imu_samples(traj, seed))
 
-        cfg = dataclasses.replace(config, use_imu=use_imu)
-    vo = StereoOdometry(make_stereo(width, height, rig), t_head_camera=rig.t_head_camera, config=cfg)
+
+def run_vo(seq: RenderedSequence, use_imu: bool = True, config: VoConfig | None = None,
+           threads: int = 1, frame_hook: Any = None) -> SequenceRun:
+    """Run the VO over a rendered sequence; ``frame_hook(i, frame)`` may replace a frame (fault tests)."""
+    import dataclasses
+
+    cv2.setNumThreads(threads)
+    cfg = dataclasses.replace(config or VoConfig(), use_imu=use_imu)
+    rig = seq.rig
+    vo = StereoOdometry(make_stereo(rig.width, rig.height, rig), t_head_camera=rig.t_head_camera, config=cfg)
+    gyro = GyroIntegrator()
     frames: list[VoFrame] = []
     times: list[float] = []
-    imu_i = 0
+    imu, imu_i = seq.imu, 0
     prev_stamp: int | None = None
     stamps, est_pos, est_q, gt_pos, gt_q = [], [], [], [], []
-    for frame in tr.stereo_frames(scene, traj, rig, fps, duration_s=duration_s):
+    for i, frame in enumerate(seq.frames):
+        if frame_hook is not None:
+            frame = frame_hook(i, frame)
         while imu_i < len(imu) and imu[imu_i].stamp_ns <= frame.stamp_ns + 10_000_000:
             gyro.add(imu[imu_i])
             imu_i += 1
@@ -93,6 +112,56 @@ def run_sequence(scene_name: str, seed: int, resolution: str = "qvga", duration_
     est = metrics.Trajectory(np.asarray(stamps), np.asarray(est_pos), np.asarray(est_q))
     gt = metrics.Trajectory(np.asarray(stamps), np.asarray(gt_pos), np.asarray(gt_q))
     return SequenceRun(est, gt, frames, times, float(gt.path_lengths_m()[-1]))
+
+
+def run_sequence(scene_name: str, seed: int, resolution: str = "qvga", duration_s: float = 20.0,
+                 use_imu: bool = True, config: VoConfig | None = None, threads: int = 1) -> SequenceRun:
+    """Render a walk through ``scene_name`` and run the VO on it (IMU seeding on or off)."""
+    cfg = config or VoConfig(seed=seed)
+    return run_vo(render_sequence(scene_name, seed, resolution, duration_s), use_imu, cfg, threads)
+
+
+def write_sequence_log(path: str, scene_name: str, seed: int, resolution: str = "qvga",
+                       duration_s: float = 5.0, t0_ns: int = 1_700_000_000_000_000_000) -> str:
+    """Render a walk into an MCAP recording shaped like the simulator's: ``/stereo`` pairs,
+    ``/stereo/*/camera_info``, ``/tf_static`` (head → camera_left, imu), ``/imu/data`` and
+    ``/ground_truth/pose`` (world → head)."""
+    from headrig.bus import Envelope
+    from headrig.messages import FrameTransform, PoseStamped, StereoFramePair, TransformBatch
+    from headrig.recorder import write_log
+
+    width, height, fps = RESOLUTIONS[resolution]
+    scene, lo, hi = tr.room_scene(scene_name, seed)
+    traj = tr.walk_trajectory(lo, hi, seed, duration_s=duration_s + 1.0)
+    rig = tr.StereoRig(width, height)
+    calib = StereoCalibration.nominal(width, height, rig.hfov_deg, rig.baseline_m)
+    info_l, info_r = calib.camera_infos(t0_ns)
+    cam = rig.t_head_camera
+    statics = TransformBatch((
+        FrameTransform(t0_ns, "head", "camera_left", tuple(cam.translation.tolist()), cam.quat_xyzw()),
+        FrameTransform(t0_ns, "head", "imu"),
+    ), static=True)
+    imu = tr.imu_samples(traj, seed, t0_ns=t0_ns)
+
+    def envelopes() -> Iterator[Envelope]:
+        start = min(t0_ns, imu[0].stamp_ns)
+        yield Envelope("/tf_static", statics, start)
+        yield Envelope("/stereo/left/camera_info", info_l, start)
+        yield Envelope("/stereo/right/camera_info", info_r, start)
+        i = 0
+        for seq, frame in enumerate(tr.stereo_frames(scene, traj, rig, fps, t0_ns=t0_ns, duration_s=duration_s)):
+            while i < len(imu) and imu[i].stamp_ns <= frame.stamp_ns:
+                yield Envelope("/imu/data", imu[i], imu[i].stamp_ns + 1_000_000)
+                i += 1
+            pose = frame.pose_world_head
+            arrival = frame.stamp_ns + 5_000_000
+            yield Envelope("/ground_truth/pose", PoseStamped(frame.stamp_ns, "world",
+                                                             tuple(pose.translation.tolist()), pose.quat_xyzw()),
+                           arrival)
+            yield Envelope("/stereo", StereoFramePair(frame.stamp_ns, frame.left, frame.right, "mono8", seq),
+                           arrival)
+
+    return str(write_log(path, envelopes()))
 
 
 def _yaw(pose: RigidTransform) -> float:

@@ -1,4 +1,4 @@
-"""Fixtures for the fusion tests: the read-only shared data next to the repository."""
+"""Fixtures for the fusion tests."""
 
 from __future__ import annotations
 
@@ -7,26 +7,10 @@ from pathlib import Path
 import pytest
 
 
-def _find_shared_data() -> Path:
-    """``<repo>/../shared/data`` — present on the project's machines, absent in a user's fresh clone.
-
-    A git worktree may sit a level deeper than the main checkout, so every ancestor is tried.
-    """
-    repo = Path(__file__).resolve().parents[2]
-    for ancestor in repo.parents:
-        candidate = ancestor / "shared" / "data"
-        if candidate.is_dir():
-            return candidate
-    return repo.parent / "shared" / "data"
-
-
-SHARED_DATA = _find_shared_data()
-
-
 @pytest.fixture
-def stereo_data() -> Path:
+def stereo_data(shared_data: Path) -> Path:
     """``../shared/data/stereo`` or skip (its licences do not allow copying it into the repository)."""
-    path = SHARED_DATA / "stereo"
+    path = shared_data / "stereo"
     if not path.is_dir():
-        pytest.skip(f"shared stereo data not found at {path} (only on the project's machines)")
+        pytest.skip(f"shared stereo data not found at {path}")
     return path
