@@ -8,7 +8,9 @@ it needs from the stream itself, by message type:
 * ``/tf_static`` (``TransformBatch``) → where the left camera and the IMU sit on the head;
 * ``ImuSample`` → the gyro rotation between frames (prior and KLT prediction) and, at the first frame,
   the attitude (gravity from the accelerometer, so ``world`` z is up);
-* ``StereoFramePair`` → one VO step, published at the camera rate.
+* ``StereoFramePair`` → one VO step, published at the camera rate: ``/vo/odometry``, ``/tf`` and the
+  frame's inlier stereo points on ``/vo/points`` (``PointCloud`` in ``head``, for
+  :class:`headrig.fusion.mapping.WorldMap`).
 
 A pair waits (a few tens of ms of log time at most) until the IMU has covered its stamp, so the gyro
 rotation is integrated over the whole interval. Without an IMU the VO runs on vision alone. A frame the
@@ -40,6 +42,7 @@ from headrig.messages import (
     FrameTransform,
     ImuSample,
     Odometry,
+    PointCloud,
     StereoFramePair,
     TransformBatch,
 )
@@ -47,6 +50,8 @@ from headrig.messages import (
 log = logging.getLogger(__name__)
 
 ODOMETRY_TOPIC = "/vo/odometry"
+#: the VO's inlier stereo points of each frame (head frame, the frame's stamp), for world-frame mapping
+POINTS_TOPIC = "/vo/points"
 TF_TOPIC = "/tf"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 INPUT_TYPES = (StereoFramePair, ImuSample, CameraInfo, TransformBatch)
@@ -193,6 +198,10 @@ class OdometryStage:
                             tuple(float(v) for v in pose.translation),  # type: ignore[arg-type]
                             pose.quat_xyzw())
         emit(Envelope(TF_TOPIC, TransformBatch((tf,)), log_time_ns))
+        if len(frame.points_head_m):
+            emit(Envelope(POINTS_TOPIC, PointCloud(pair.stamp_ns, self.head_frame,
+                                                   frame.points_head_m.astype(np.float32), seq=pair.seq),
+                          log_time_ns))
         if frame.status not in ("ok", "init"):
             status = DiagnosticStatus("vo", DIAG_WARN, f"{frame.status}: {frame.reason}", "visual_odometry",
                                       (("tracked", str(frame.tracked)), ("stamp_ns", str(frame.stamp_ns))))

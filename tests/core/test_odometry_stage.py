@@ -11,6 +11,7 @@ import pytest
 from headrig.benchmarks import vo_sequences as seqs
 from headrig.bus import Envelope
 from headrig.fusion import metrics
+from headrig.fusion.transforms import RigidTransform
 from headrig.messages import Odometry, StereoFramePair, TransformBatch
 from headrig.odometry import OdometryStage
 from headrig.replay import read_log
@@ -45,6 +46,22 @@ def test_replay_writes_a_trajectory_that_eval_grades(walk_log: Path, tmp_path: P
     assert np.all(np.diag(cov) > 0) and np.allclose(cov, cov.T)
     assert all(isinstance(t, TransformBatch) and t.transforms[0].child_frame == "head" for t in tfs)
     assert len(tfs) == 90
+    # the inlier stereo points go into a world map by the published poses: they lie inside the room
+    from headrig.fusion.mapping import WorldMap
+
+    world = WorldMap(voxel_m=0.05)
+    for env in read_log(out, topics=["/tf", "/vo/points"]):
+        world.handle(env.message)
+    world.flush(force=True)
+    pts = world.points("stereo")
+    assert len(pts) > 200
+    # the VO's world starts at the first head pose (gravity-levelled); the room's frame is the simulator's
+    gt0 = next(iter(read_log(walk_log, topics=["/ground_truth/pose"]))).message
+    t_room_head0 = RigidTransform.from_xyzw(gt0.position_m, gt0.orientation_xyzw)
+    t_vo_head0 = RigidTransform.from_xyzw(odometry[0].position_m, odometry[0].orientation_xyzw)
+    pts = (t_room_head0 @ t_vo_head0.inverse()).apply(pts)
+    inside = np.all((pts > [-0.1, -0.1, -0.1]) & (pts < [6.1, 5.1, 2.7]), axis=1)
+    assert inside.mean() > 0.97
 
 
 def test_eval_reads_ground_truth_from_the_log(walk_log: Path, tmp_path: Path, cli) -> None:  # type: ignore[no-untyped-def]
