@@ -231,6 +231,7 @@ class VoFrame:
     keyframe: bool
     #: stereo points of this frame (rectified-left inliers), in the head frame, for mapping
     points_head_m: np.ndarray = field(repr=False)
+    #: CPU time of each stage in this thread (ms): rectify, klt, stereo, motion, keyframe
     stage_ms: dict[str, float] = field(default_factory=dict)
     linear_velocity_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
     angular_velocity_radps: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -282,7 +283,9 @@ class StereoOdometry:
 
     def reset(self) -> None:
         self._prev_stamp: int | None = None
-        self._prev_pyramid: np.ndarray | None = None
+        # the previous rectified left image (the Python binding of calcOpticalFlowPyrLK cannot take
+        # prebuilt pyramids, so each call builds its own)
+        self._prev_image: np.ndarray | None = None
         self._pts = np.zeros((0, 2), np.float32)
         self._kf_points = np.zeros((0, 3))
         self._kf_cov = np.zeros((0, 3, 3))
@@ -316,7 +319,7 @@ class StereoOdometry:
         :class:`GyroIntegrator`), ``attitude_world_imu`` the IMU attitude (used at the first frame)."""
         cfg = self.config
         stages: dict[str, float] = {}
-        t = time.perf_counter()
+        t = time.thread_time()
         left_r, right_r = self.stereo.rectify(left, right)
         if left_r.ndim == 3:
             left_r = cv2.cvtColor(left_r, cv2.COLOR_RGB2GRAY)
@@ -332,23 +335,20 @@ class StereoOdometry:
         if imu_rotation is None:
             self._imu_since_kf = False
         # ---- track
-        t = time.perf_counter()
-        pyramid = self._pyramid(left_r)
-        stages["pyramid"] = _lap(t)
-        t = time.perf_counter()
-        pts_cur, alive = self._track(pyramid, r_prev_cur, self._predict(r_prev_cur))
+        t = time.thread_time()
+        pts_cur, alive = self._track(left_r, r_prev_cur, self._predict(r_prev_cur))
         stages["klt"] = _lap(t)
         self._pts = pts_cur[alive]
         self._kf_points = self._kf_points[alive]
         self._kf_cov = self._kf_cov[alive]
-        self._prev_pyramid = pyramid
+        self._prev_image = left_r
         self._rot_since_kf_rect = self._rot_since_kf_rect @ r_prev_cur
         # ---- stereo at the tracked features
-        t = time.perf_counter()
+        t = time.thread_time()
         match = self.stereo.match(left_r, right_r, self._pts) if len(self._pts) else None
         stages["stereo"] = _lap(t)
         # ---- motion keyframe → now
-        t = time.perf_counter()
+        t = time.thread_time()
         solved = self._solve(match, dt_s, imu_rotation is not None, stamp_ns)
         stages["motion"] = _lap(t)
         assert self._kf is not None
@@ -377,7 +377,7 @@ class StereoOdometry:
         self._pose_world_rect = pose
         self._cov = cov
         # ---- keyframe decision
-        t = time.perf_counter()
+        t = time.thread_time()
         make_kf = status != STATUS_OK or self._needs_keyframe(pose, match)
         points_head = self._frame_points(match, inlier_mask)
         if make_kf:
@@ -405,10 +405,8 @@ class StereoOdometry:
             t_world_head = RigidTransform(rot, np.zeros(3))
         self._pose_world_rect = t_world_head @ self.t_head_rect
         self._cov = np.zeros((6, 6))
-        t = time.perf_counter()
-        self._prev_pyramid = self._pyramid(left_r)
-        stages["pyramid"] = _lap(t)
-        t = time.perf_counter()
+        self._prev_image = left_r
+        t = time.thread_time()
         self._new_keyframe(stamp_ns, left_r, right_r, None)
         stages["keyframe"] = _lap(t)
         self._prev_stamp = stamp_ns
@@ -417,10 +415,6 @@ class StereoOdometry:
                        0, True, np.zeros((0, 3)), stages)
 
     # ------------------------------------------------------------------ tracking
-
-    def _pyramid(self, image: np.ndarray) -> np.ndarray:
-        # OpenCV's Python binding cannot take prebuilt pyramids in calcOpticalFlowPyrLK: keep the image
-        return image
 
     def _predict(self, r_prev_cur: np.ndarray) -> np.ndarray:
         """Where each feature should appear now: its keyframe 3-D point moved by the predicted motion (the
@@ -443,24 +437,24 @@ class StereoOdometry:
             guess[ok] = proj[:, :2]
         return guess.astype(np.float32)
 
-    def _track(self, pyramid: np.ndarray, r_prev_cur: np.ndarray,
+    def _track(self, image: np.ndarray, r_prev_cur: np.ndarray,
                guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
         pts = self._pts
-        if len(pts) == 0 or self._prev_pyramid is None:
+        if len(pts) == 0 or self._prev_image is None:
             return pts, np.zeros(len(pts), bool)
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, cfg.klt_iterations, 0.01)
         win = (cfg.klt_window_px, cfg.klt_window_px)
         p0 = pts.reshape(-1, 1, 2).astype(np.float32)
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev_pyramid, pyramid, p0, guess.reshape(-1, 1, 2).copy(),
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev_image, image, p0, guess.reshape(-1, 1, 2).copy(),
                                               winSize=win, maxLevel=cfg.klt_levels, criteria=crit,
                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(pyramid, self._prev_pyramid, p1, p0.copy(), winSize=win,
+        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(image, self._prev_image, p1, p0.copy(), winSize=win,
                                                maxLevel=cfg.klt_levels, criteria=crit,
                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         p1 = p1.reshape(-1, 2)
         fb = np.linalg.norm(p0b.reshape(-1, 2) - pts, axis=1)
-        height, width = pyramid.shape[:2]
+        height, width = image.shape[:2]
         margin = 2.0
         inside = ((p1[:, 0] >= margin) & (p1[:, 0] < width - margin) & (p1[:, 1] >= margin)
                   & (p1[:, 1] < height - margin))
@@ -642,4 +636,4 @@ def _rotate_cov(cov6: np.ndarray, rotation: np.ndarray) -> np.ndarray:
 
 
 def _lap(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1e3
+    return (time.thread_time() - t0) * 1e3

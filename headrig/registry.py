@@ -41,6 +41,7 @@ DECODERS: dict[str, str] = {}
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "vo": "headrig.benchmarks.vo:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
