@@ -156,8 +156,8 @@ def gravity_attitude(accel_mps2: np.ndarray, yaw_rad: float = 0.0) -> Rotation:
 class GyroIntegrator:
     """Orientation change of the IMU between two instants from buffered gyro samples.
 
-    Rates are held piecewise constant (each sample's rate until the next sample); a constant bias can be
-    subtracted. Samples older than ``history_ns`` behind the newest are dropped.
+    The rate is interpolated linearly between samples (and held beyond the newest); a constant bias can
+    be subtracted. Samples older than ``history_ns`` behind the newest are dropped.
     """
 
     def __init__(self, history_ns: int = 5_000_000_000, bias_radps: Iterable[float] = (0.0, 0.0, 0.0)) -> None:
@@ -201,13 +201,16 @@ class GyroIntegrator:
         rates = np.asarray(self._rates) - self.bias_radps
         if stamps[-1] < t1_ns - 20_000_000:  # allow the newest sample to be one period early
             return None
-        # integration knots: t0, the sample stamps inside (t0, t1), t1
+        # integration knots: t0, the sample stamps inside (t0, t1), t1; the rate is linear between
+        # samples (held after the newest), each piece integrated with its mean rate (the midpoint rule)
         inside = stamps[(stamps > t0_ns) & (stamps < t1_ns)]
         knots = np.concatenate([[t0_ns], inside, [t1_ns]])
-        # the rate over [knot_k, knot_k+1) is that of the last sample at or before knot_k
-        idx = np.clip(np.searchsorted(stamps, knots[:-1], side="right") - 1, 0, len(stamps) - 1)
+        rel = (stamps - stamps[0]).astype(np.float64)
+        knot_rates = np.column_stack([np.interp((knots - stamps[0]).astype(np.float64), rel, rates[:, k])
+                                      for k in range(3)])
         dt = np.diff(knots) * 1e-9
-        increments = Rotation.from_rotvec(rates[idx] * dt[:, None])
+        mean_rates = 0.5 * (knot_rates[1:] + knot_rates[:-1])
+        increments = Rotation.from_rotvec(mean_rates * dt[:, None])
         out = Rotation.identity()
         for inc in increments:
             out = out * inc

@@ -183,23 +183,38 @@ def _summary(rep: dict[str, Any]) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Render each (scene, resolution, seed) once, run the VO with the IMU seeding on and off, print one
+    JSON row per run (and a markdown table with ``--table``)."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--scene", action="append", default=None)
     parser.add_argument("--seed", type=int, action="append", default=None)
     parser.add_argument("--resolution", action="append", default=None, choices=sorted(RESOLUTIONS))
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--imu", choices=("on", "off", "both"), default="both")
+    parser.add_argument("--table", action="store_true", help="also print a markdown table")
     args = parser.parse_args(argv)
     rows = []
     for scene in args.scene or ["room", "hall"]:
         for res in args.resolution or ["qvga", "vga"]:
             for seed in args.seed or [0, 1, 2]:
+                seq = render_sequence(scene, seed, res, args.duration)
                 for imu in (["on", "off"] if args.imu == "both" else [args.imu]):
-                    run = run_sequence(scene, seed, res, args.duration, use_imu=(imu == "on"))
-                    row = {"scene": scene, "resolution": res, "seed": seed, "imu": imu,
-                           **_summary(run.report())}
+                    run = run_vo(seq, use_imu=(imu == "on"), config=VoConfig(seed=seed))
+                    row = {"scene": scene, "resolution": res, "seed": seed, "imu": imu, **_summary(run.report())}
                     rows.append(row)
                     print(json.dumps(row), flush=True)
+    if args.table:
+        print("| scene | res | seed | path m | IMU on: drift % | °/m | ATE m | fallbacks "
+              "| IMU off: drift % | °/m | ATE m | fallbacks |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        keyed = {(r["scene"], r["resolution"], r["seed"], r["imu"]): r for r in rows}
+        for (scene, res, seed, imu), r in keyed.items():
+            if imu != "on":
+                continue
+            off = keyed.get((scene, res, seed, "off"), {})
+            print(f"| {scene} | {res} | {seed} | {r['path_m']} | {r['drift_pct']} | {r['drift_deg_per_m']} | "
+                  f"{r['ate_rmse_m']} | {r['fallbacks']} | {off.get('drift_pct', '–')} | "
+                  f"{off.get('drift_deg_per_m', '–')} | {off.get('ate_rmse_m', '–')} | {off.get('fallbacks', '–')} |")
     return 0
 
 
