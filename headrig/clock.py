@@ -156,18 +156,21 @@ class OffsetDriftEstimator:
 def _lower_envelope_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """Line under all (x, y) minimising the summed gap: the lower-hull edge spanning mean(x)."""
     order = np.argsort(x, kind="stable")
-    xs, ys = x[order], y[order]
+    x_mean = float(np.mean(x))
+    # plain floats: the monotone chain indexes element by element, which numpy scalars make ~5x slower
+    xs: list[float] = x[order].tolist()
+    ys: list[float] = y[order].tolist()
     hull: list[int] = []
     for i in range(len(xs)):
+        xi, yi = xs[i], ys[i]
         while len(hull) >= 2:
             i0, i1 = hull[-2], hull[-1]
-            cross = (xs[i1] - xs[i0]) * (ys[i] - ys[i0]) - (ys[i1] - ys[i0]) * (xs[i] - xs[i0])
+            cross = (xs[i1] - xs[i0]) * (yi - ys[i0]) - (ys[i1] - ys[i0]) * (xi - xs[i0])
             if cross <= 0:
                 hull.pop()
             else:
                 break
         hull.append(i)
-    x_mean = float(np.mean(xs))
     for a, b in itertools.pairwise(hull):
         if xs[a] <= x_mean <= xs[b] and xs[b] > xs[a]:
             slope = (ys[b] - ys[a]) / (xs[b] - xs[a])
