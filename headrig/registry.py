@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 #: device kind -> Device subclass (see headrig.device.Device)
 DEVICE_KINDS: dict[str, str] = {
     "pattern": "headrig.testsource:PatternDevice",
+    "urg": "headrig.drivers.urg.driver:UrgDevice",
 }
 
 #: subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int`` (and a docstring = help)
@@ -33,11 +34,14 @@ COMMANDS: dict[str, str] = {
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
-DECODERS: dict[str, str] = {}
+DECODERS: dict[str, str] = {
+    "urg": "headrig.drivers.urg.decode:decode_file",
+}
 
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "urg": "headrig.drivers.urg.bench:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)

@@ -500,7 +500,7 @@ class Reply:
             "timestamp_ms": self.timestamp_ms,
             "first_step": scan.first_step if scan else None,
             "last_step": scan.last_step if scan else None,
-            "cluster": scan.cluster if scan else None,
+            "cluster": scan.effective_cluster if scan else None,
             "skip": scan.skip if scan and scan.streaming else None,
             "remaining_scans": scan.count if scan and scan.streaming and self.status == "99" else None,
             "encoding_chars": scan.width if scan else None,
@@ -592,6 +592,9 @@ def decode_reply(raw: bytes, terminated: bool = True) -> Reply:
         except ProtocolError as exc:
             return Reply(raw, echo, status, False, f"{where}: {exc}", terminated=terminated)
         return Reply(raw, echo, status, True, None, timestamp_ms=ts, terminated=terminated)
+    if not cmd and rest and not scip1:
+        return Reply(raw, echo, status, False, f"{where}: echo line is no command this decoder knows (a byte "
+                     f"lost?), followed by {len(rest)} lines", terminated=terminated)
     # any other reply: no body expected; lines that are there must pass their check (SCIP 2.0)
     bad = 0 if scip1 else sum(1 for ln in rest if not _line_check_ok(ln))
     if bad:

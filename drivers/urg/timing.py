@@ -160,7 +160,7 @@ class UrgClock:
         window: int = 3000,
         calibration_span_s: float = 240.0,
         jump_tolerance_ns: int = 1_000_000_000,
-        refit_every: int = 10,
+        refit_every: int = 25,
         scan_period_ms: float = 100.0,
         phase_window: int = 100,
     ) -> None:
@@ -177,6 +177,7 @@ class UrgClock:
         self.phase = ScanPhase(scan_period_ms, phase_window)
         self.jumps = 0
         self.wraps = 0
+        self.implausible_calibrations = 0
 
     # ------------------------------------------------------------------ unwrapping
 
@@ -248,6 +249,12 @@ class UrgClock:
         model = self._estimator.model
         if self.tm is not None and model is not None and self._first_stream_device_ns is not None:
             provisional = model.to_host_ns(self.tm.device_ns) - (self.tm.offset_ns + self.tm.device_ns)
+            if not 0 <= provisional <= max(4 * self.nominal_latency_ns, 1_000_000_000):
+                # TM and stream disagree wildly (a clock jump between them, a twin in fast mode): distrust TM
+                self.implausible_calibrations += 1
+                self.tm = None
+                return self._latency_previous if self._latency_previous is not None else float(
+                    self.nominal_latency_ns)
             span = (self._last[0] * MS_NS if self._last else 0) - self._first_stream_device_ns
             if span >= self.calibration_span_ns:
                 self._latency_ns = float(provisional)
@@ -276,6 +283,11 @@ class UrgClock:
             return round(self.tm.offset_ns + device_ns)
         return round(model.offset_ns + (device_ns - model.reference_device_ns) * (1.0 + model.drift)
                      - self.latency_ns)
+
+    @property
+    def last_counter_ms(self) -> int:
+        """The last counter seen, unwrapped (ms)."""
+        return self._last[0] if self._last is not None else 0
 
     @property
     def drift_ppm(self) -> float:

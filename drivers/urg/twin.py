@@ -95,28 +95,32 @@ def room_source(width_mm: float = 5200.0, depth_mm: float = 3800.0, position_mm:
     """A scripted scene: a rectangular room seen from a swaying head, with an open door on the far wall
     (beyond it nothing within 5.6 m: code 0) and a few beams lost (codes 7 and 6). Deterministic in ``t``."""
     steps = np.arange(STEP_COUNT)
-    base_angles = (steps - geometry.afrt) * geometry.step_angle_rad
+    base = (steps - geometry.afrt) * geometry.step_angle_rad
+    cos_base, sin_base = np.cos(base), np.sin(base)
     px, py = position_mm
+    # noise and dropouts from a fixed table, picked by the scan's 100 ms slot (cheap and deterministic)
+    rng = np.random.default_rng(seed)
+    rows = 257
+    noise = rng.normal(0.0, noise_mm, (rows, STEP_COUNT))
+    lost = rng.random((rows, STEP_COUNT)) < dropout
+    lost_code = np.where(rng.random((rows, STEP_COUNT)) < 0.7, 7, 6)
 
     def source(t_ns: int) -> np.ndarray:
         t = t_ns / 1e9
         yaw = math.radians(sway_deg) * math.sin(2 * math.pi * sway_hz * t)
-        a = base_angles + yaw
-        dx, dy = np.cos(a), np.sin(a)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        dx = cos_base * cy - sin_base * sy
+        dy = sin_base * cy + cos_base * sy
         with np.errstate(divide="ignore", invalid="ignore"):
             tx = np.where(dx > 0, (width_mm - px) / dx, np.where(dx < 0, -px / dx, np.inf))
             ty = np.where(dy > 0, (depth_mm - py) / dy, np.where(dy < 0, -py / dy, np.inf))
         r = np.minimum(tx, ty)
-        # the door: a gap in the wall x = width between y = door[0] .. door[1]
         hit_y = py + r * dy
         through_door = (tx <= ty) & (dx > 0) & (hit_y > door[0]) & (hit_y < door[1])
-        rng = np.random.default_rng((seed, int(t_ns // 1_000_000) & 0xFFFFFFFF))
-        r = r + rng.normal(0.0, noise_mm, STEP_COUNT)
-        values = np.clip(np.round(r), 20, 2**18 - 1).astype(np.int64)
+        row = (t_ns // 100_000_000) % rows
+        values = np.clip(np.round(r + noise[row]), 20, 2**18 - 1).astype(np.int64)
         values[through_door | (values > geometry.dmax_mm)] = 0
-        lost = rng.random(STEP_COUNT) < dropout
-        values[lost] = np.where(rng.random(int(lost.sum())) < 0.7, 7, 6)
-        return values
+        return np.where(lost[row], lost_code[row], values)
 
     return source
 
@@ -257,8 +261,8 @@ class UrgTwin:
         self.lock = threading.RLock()
         self.fault_log: list[FaultEvent] = []
         self.sent_scans: list[SentScan] = []
-        #: time.monotonic() at which the twin came back after each disconnect
-        self.back_online_mono: list[float] = []
+        #: (time.monotonic(), time.time_ns()) at which the twin came back after each disconnect
+        self.back_online: list[tuple[float, int]] = []
         self.commands: list[tuple[int, str]] = []
         self.boots = 0
         self.scan_index = 0
@@ -283,6 +287,7 @@ class UrgTwin:
         self._out: deque[_Chunk] = deque()
         self._in = bytearray()
         self._last_available = 0
+        self._last_command_ns = 0
         self._motor_phase_dev_ns = float(self._rng.uniform(0, self.geometry.scan_period_ns))
 
     @property
@@ -347,7 +352,7 @@ class UrgTwin:
     def _check_back_online(self, t_ns: int) -> None:
         if self._offline_until_mono and time.monotonic() >= self._offline_until_mono:
             self._offline_until_mono = 0.0
-            self.back_online_mono.append(time.monotonic())
+            self.back_online.append((time.monotonic(), time.time_ns()))
             if self.fast:
                 self._vt = max(self._vt, t_ns)
             self._boot(self._now(t_ns) if not self.fast else self._vt)
@@ -564,7 +569,13 @@ class UrgTwin:
                 if self.fast:
                     self._vt += 1_000_000
                 self.commands.append((t_ns, line.decode("latin-1")))
-                self._command(line.decode("latin-1"), self._now(t_ns) if not self.fast else self._vt)
+                if self.fast:
+                    at = self._vt
+                else:
+                    # the command reaches the sensor in a later USB frame
+                    at = max(t_ns + int(self._rng.uniform(0, self.link.frame_ns)) + 50_000, self._last_command_ns)
+                    self._last_command_ns = at
+                self._command(line.decode("latin-1"), at)
 
     def _reply(self, data: bytes, t_ns: int) -> None:
         self._schedule(data, t_ns + 200_000)
