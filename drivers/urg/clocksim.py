@@ -83,8 +83,8 @@ def simulate(duration_s: float = 600.0, drift_ppm: float = 50.0, seed: int = 0, 
         recv = read_at + 200_000 + float(link.delay(rng)) * 0.5
         exchanges.append(TmExchange(int(send), counter(read_at), int(recv)))
         t = recv + rng.uniform(0, 2e6)
-    tm = clock.add_tm(exchanges)
-    true_tm_offset = host_of_device(tm.device_ns) - tm.device_ns
+    tm = clock.add_tm(exchanges) if exchanges else None
+    true_tm_offset = host_of_device(tm.device_ns) - tm.device_ns if tm else 0.0
     # streaming starts 50 ms after the burst, on a device-time grid of 100 ms
     n = int(duration_s * 10)
     first_dev = device_ns(t + 50e6)
@@ -118,8 +118,8 @@ def simulate(duration_s: float = 600.0, drift_ppm: float = 50.0, seed: int = 0, 
         "scans": n,
         "drift_ppm_true": drift_ppm,
         "drift_ppm_estimated": clock.drift_ppm,
-        "tm_uncertainty_us": tm.uncertainty_ns / 1e3,
-        "tm_offset_error_us": (tm.offset_ns - true_tm_offset) / 1e3,
+        "tm_uncertainty_us": tm.uncertainty_ns / 1e3 if tm else None,
+        "tm_offset_error_us": (tm.offset_ns - true_tm_offset) / 1e3 if tm else None,
         "latency_true_ms": (fixed + link.frame_ns / 2) / 1e6,
         "latency_estimated_ms": clock.latency_ns / 1e6,
         "counter_wraps": clock.wraps,
