@@ -29,9 +29,11 @@ Use it three ways:
 the scan whose step 0 is at true time ``t_ns``.
 
 Fault injection (:class:`TwinFaults`): per scan, with seeded probabilities, a wrong check character, junk
-bytes before the reply, or one dropped byte; at given scan indices, a stall (nothing sent for some seconds)
-or a disconnect (the port vanishes, then the sensor comes back rebooted: SCIP 1.1, laser off, counter from
-0). Every injected fault is logged in :attr:`UrgTwin.fault_log`.
+bytes before the reply, or one dropped byte; at given scan indices, a stall (nothing sent for some seconds),
+a disconnect (the port vanishes, then the sensor comes back rebooted: SCIP 1.1, laser off, counter from
+0), or an abnormal stream status (``55`` hardware trouble, ``98`` resumed…). Every injected fault is logged
+in :attr:`UrgTwin.fault_log`; every scan produced is in :attr:`UrgTwin.sent_scans` (with its fault and
+whether the host read it all), so a test can check what a driver published against the truth.
 """
 
 from __future__ import annotations
@@ -170,6 +172,8 @@ class TwinFaults:
     drop_rate: float = 0.0
     stalls: tuple[tuple[int, float], ...] = ()
     disconnects: tuple[tuple[int, float], ...] = ()
+    #: (scan index, status): send that status instead of the scan (e.g. "55" hardware trouble, "98" resumed)
+    status_faults: tuple[tuple[int, str], ...] = ()
     seed: int = 0
 
 
@@ -258,6 +262,7 @@ class UrgTwin:
         self._fault_rng = np.random.default_rng(self.faults.seed)
         self._stalls = dict(self.faults.stalls)
         self._disconnects = dict(self.faults.disconnects)
+        self._status_faults = dict(self.faults.status_faults)
         self.lock = threading.RLock()
         self.fault_log: list[FaultEvent] = []
         self.sent_scans: list[SentScan] = []
@@ -495,6 +500,12 @@ class UrgTwin:
         req = stream.request
         step0_true = self.true_ns(step0_dev)
         leaves_ns = step0_true + self._delivery_ns(req)
+        if index in self._status_faults:
+            status = self._status_faults[index]
+            self.fault_log.append(FaultEvent(index, "status", f"status {status} instead of scan data", mono))
+            remaining = 0 if stream.remaining is None else stream.remaining
+            self._schedule(encode_reply(req.echo(remaining), status), leaves_ns)
+            return
         raw = np.asarray(self.range_source(step0_true), dtype=np.int64)
         if raw.shape != (STEP_COUNT,):
             raise ValueError(f"range source must give {STEP_COUNT} values (steps 0..768), found {raw.shape}")
