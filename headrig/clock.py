@@ -85,7 +85,14 @@ class OffsetDriftEstimator:
     ``window`` pairs are kept (e.g. 600 = one minute of 10 Hz scans); the lower-envelope fit is redone every
     ``refit_every`` pairs. ``latency_ns`` is the known minimum transport delay (e.g. the time the bytes of a
     scan take at the link's baud rate): it is subtracted, since arrival times alone cannot reveal it.
-    With fewer than ``min_pairs_for_drift`` pairs only the offset is estimated.
+    With fewer than ``min_pairs_for_drift`` pairs only the offset is estimated. A fitted drift beyond
+    ``max_abs_drift`` is dropped (offset only), or with ``clamp_drift`` held at that bound: right for a
+    crystal-clocked device whose arrivals can be late for long stretches, where the envelope's slope is then
+    not to be trusted beyond what the oscillator can physically do. ``drift_prior`` (the spread of drifts
+    the device's oscillator can have, e.g. 50e-6) shrinks a fitted drift towards 0 when the envelope does
+    not hold the floor of the pairs throughout the window (late arrivals for long stretches make its slope
+    a guess): the window is cut in 8 segments, and the highest segment floor above the line, over the
+    window's span, is the slope's uncertainty.
     """
 
     def __init__(
@@ -95,6 +102,8 @@ class OffsetDriftEstimator:
         latency_ns: int = 0,
         min_pairs_for_drift: int = 20,
         max_abs_drift: float = 1e-3,
+        clamp_drift: bool = False,
+        drift_prior: float | None = None,
     ) -> None:
         if window < 2:
             raise ValueError(f"window must hold at least 2 pairs, found {window}")
@@ -104,6 +113,8 @@ class OffsetDriftEstimator:
         self.latency_ns = latency_ns
         self._min_pairs_for_drift = min_pairs_for_drift
         self._max_abs_drift = max_abs_drift
+        self._clamp_drift = clamp_drift
+        self._drift_prior = drift_prior
         self._model: ClockModel | None = None
 
     def add(self, device_ns: int, host_arrival_ns: int) -> None:
@@ -146,7 +157,18 @@ class OffsetDriftEstimator:
             self._model = ClockModel(h0 + offset, 0.0, ref, n)
             return
         slope, intercept = _lower_envelope_line(d, y)
-        if abs(slope) > self._max_abs_drift:
+        if self._drift_prior and slope:
+            residual = y - (slope * d + intercept)
+            floors = [float(seg.min()) for seg in np.array_split(residual, 8) if seg.size]
+            sigma = max(floors) / max(float(d[-1] - d[0]), 1.0)
+            weight = self._drift_prior**2 / (self._drift_prior**2 + sigma**2)
+            if weight < 1.0:
+                slope *= weight
+                intercept = float(np.min(y - slope * d))
+        if abs(slope) > self._max_abs_drift and self._clamp_drift:
+            slope = float(np.sign(slope)) * self._max_abs_drift
+            intercept = float(np.min(y - slope * d))
+        elif abs(slope) > self._max_abs_drift:
             # a clock this far off is not drift but a step (device reset, host clock jump): offset only
             slope = 0.0
             intercept = float(np.min(y))

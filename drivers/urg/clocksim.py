@@ -55,8 +55,14 @@ def _stats(err_ns: np.ndarray) -> dict[str, float]:
 def simulate(duration_s: float = 600.0, drift_ppm: float = 50.0, seed: int = 0, tm_exchanges: int = 20,
              link: LinkModel | None = None, counter_start_ms: int = (1 << 24) - 60_000,
              warmup_s: float = 30.0, motor_offset_ppm: float = 300.0,
-             motor_jitter_ns: float = 20_000.0) -> dict[str, object]:
-    """Stream ``duration_s`` of 10 Hz scans through the estimator; return error statistics (µs)."""
+             motor_jitter_ns: float = 20_000.0,
+             arrival_jitter_ns: np.ndarray | None = None) -> dict[str, object]:
+    """Stream ``duration_s`` of 10 Hz scans through the estimator; return error statistics (µs).
+
+    ``arrival_jitter_ns`` replaces the link model's per-scan delay with a recorded one (one value per scan,
+    >= 0; e.g. host receive times of a real log minus their lower envelope); ``duration_s`` then follows
+    from its length.
+    """
     link = link or LinkModel()
     rng = np.random.default_rng(seed)
     geo = URG_04LX
@@ -86,7 +92,8 @@ def simulate(duration_s: float = 600.0, drift_ppm: float = 50.0, seed: int = 0, 
     tm = clock.add_tm(exchanges) if exchanges else None
     true_tm_offset = host_of_device(tm.device_ns) - tm.device_ns if tm else 0.0
     # streaming starts 50 ms after the burst, on a device-time grid of 100 ms
-    n = int(duration_s * 10)
+    n = int(duration_s * 10) if arrival_jitter_ns is None else len(arrival_jitter_ns)
+    duration_s = n / 10
     first_dev = device_ns(t + 50e6)
     # the motor is regulated but not locked to the millisecond counter: its period is off by a few hundred
     # ppm, so the counter's truncation error sweeps over the whole millisecond; each step-0 instant jitters
@@ -96,7 +103,8 @@ def simulate(duration_s: float = 600.0, drift_ppm: float = 50.0, seed: int = 0, 
     step0_host = np.array([host_of_device(d) for d in step0_dev])
     counters = (np.floor(step0_dev / MS_NS).astype(np.int64)) % (1 << 24)
     fixed = (725 + 1) * geo.step_period_ns + link.processing_ns + link.reply_bytes / link.link_bytes_per_s * 1e9
-    arrivals = step0_host + fixed + link.delay(rng, n)
+    delays = link.delay(rng, n) if arrival_jitter_ns is None else np.asarray(arrival_jitter_ns, np.float64)
+    arrivals = step0_host + fixed + delays
     arrivals = np.maximum.accumulate(arrivals)  # bytes of one port arrive in order
     est = np.empty(n)
     for k in range(n):
@@ -130,4 +138,15 @@ def simulate(duration_s: float = 600.0, drift_ppm: float = 50.0, seed: int = 0, 
     }
 
 
-__all__ = ["LinkModel", "simulate"]
+def envelope_jitter_ns(host_times_ns: np.ndarray, period_ns: float = 1e8) -> np.ndarray:
+    """Receive jitter of a real log: host times minus their lower envelope against the scan index (>= 0)."""
+    from headrig.clock import _lower_envelope_line
+
+    t = np.asarray(host_times_ns, dtype=np.float64)
+    k = np.arange(len(t), dtype=np.float64)
+    y = (t - t[0]) - k * period_ns
+    slope, intercept = _lower_envelope_line(k, y)
+    return np.maximum(y - (slope * k + intercept), 0.0)
+
+
+__all__ = ["LinkModel", "envelope_jitter_ns", "simulate"]

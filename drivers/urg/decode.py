@@ -90,35 +90,48 @@ def decode_bytes(data: bytes, as_json: bool, out: IO[str], source: str = "") -> 
     return counts
 
 
-def _raw_topics_from_mcap(path: Path) -> list[tuple[str, bytes]]:
-    """(topic, concatenated rx bytes) of every ``/raw/...`` topic of an MCAP file."""
-    try:
-        from headrig import replay  # type: ignore[attr-defined]
-    except ImportError as exc:  # the spine's replay is not in this build yet
-        raise ReplayError(f"{path}: reading MCAP needs headrig.replay, which this build lacks; "
-                          "export the /raw/<device> bytes to a .bin file instead") from exc
-    return replay.raw_streams(path)  # type: ignore[no-any-return]
+def raw_streams_from_mcap(path: Path, topic: str | None = None) -> list[tuple[str, bytes]]:
+    """(topic, concatenated received bytes) of every ``/raw/...`` topic of a recording (or just ``topic``)."""
+    from headrig.messages import RawBytes
+    from headrig.replay import LogReader
+
+    reader = LogReader(path)
+    names = [t for t in reader.topics() if t.startswith("/raw/") and not t.endswith("/tx")]
+    if topic is not None:
+        if topic not in reader.topics():
+            raise ReplayError(f"{path}: no topic {topic!r} (raw topics: {', '.join(names) or 'none'})")
+        names = [topic]
+    if not names:
+        raise ReplayError(f"{path}: no /raw/... topic in this recording (was it recorded with raw bytes on?)")
+    chunks: dict[str, list[bytes]] = {n: [] for n in names}
+    for env in reader.messages(names, pair_stereo=False):
+        msg = env.message
+        if isinstance(msg, RawBytes) and msg.direction == "rx":
+            chunks[env.topic].append(msg.data)
+    return [(n, b"".join(c)) for n, c in chunks.items()]
 
 
-def decode_file(path: str | Path, as_json: bool = False, out: IO[str] | None = None) -> int:
-    """The ``headrig decode urg`` entry point (registry DECODERS)."""
+def decode_file(path: str | Path, as_json: bool = False, out: IO[str] | None = None,
+                topic: str | None = None) -> int:
+    """The ``headrig decode urg`` entry point (registry DECODERS); ``topic`` picks one ``/raw/...`` topic of
+    an MCAP."""
     out = out or sys.stdout
     p = Path(path)
     try:
-        data = p.read_bytes()
+        with p.open("rb") as fh:
+            head = fh.read(len(MCAP_MAGIC))
     except OSError as exc:
         raise ReplayError(f"cannot read {p}: {exc.strerror or exc}") from exc
-    if data.startswith(MCAP_MAGIC):
-        streams = [(topic, raw) for topic, raw in _raw_topics_from_mcap(p)
-                   if topic.startswith("/raw/") and not topic.endswith("/tx")]
-        if not streams:
-            raise ReplayError(f"{p}: no /raw/... topic in this MCAP (record with raw bytes on)")
+    if head == MCAP_MAGIC:
+        streams = raw_streams_from_mcap(p, topic)
     else:
-        streams = [("", data)]
-    for topic, raw in streams:
-        counts = decode_bytes(raw, as_json, out, topic)
+        if topic is not None:
+            raise ReplayError(f"{p} is a raw byte stream, not an MCAP: --topic does not apply")
+        streams = [("", p.read_bytes())]
+    for name, raw in streams:
+        counts = decode_bytes(raw, as_json, out, name)
         if not as_json:
-            where = f"{topic}: " if topic else ""
+            where = f"{name}: " if name else ""
             out.write(f"{where}{counts['replies']} replies ({counts['valid']} valid, {counts['invalid']} invalid), "
                       f"{counts['junk_bytes']} junk bytes, {counts['unterminated']} unterminated, "
                       f"{counts['bytes']} bytes\n")
@@ -128,6 +141,7 @@ def decode_file(path: str | Path, as_json: bool = False, out: IO[str] | None = N
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="raw URG bytes (.bin) or an MCAP with /raw/<device> topics")
     parser.add_argument("--json", action="store_true", help="one JSON object per reply, one per line")
+    parser.add_argument("--topic", help="the /raw/... topic of an MCAP to decode (default: all of them)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -135,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        return decode_file(args.file, args.json)
+        return decode_file(args.file, args.json, topic=args.topic)
     except HeadrigError as exc:
         print(f"headrig decode urg: {exc}", file=sys.stderr)
         return 1

@@ -163,12 +163,16 @@ class UrgClock:
         refit_every: int = 25,
         scan_period_ms: float = 100.0,
         phase_window: int = 100,
+        max_drift_ppm: float = 200.0,
+        drift_prior_ppm: float = 50.0,
     ) -> None:
         self.nominal_latency_ns = nominal_latency_ns
         self.calibration_span_ns = int(calibration_span_s * 1e9)
         self.jump_tolerance_ns = jump_tolerance_ns
+        # crystal oscillators stay within ~±100 ppm: a steeper envelope means late arrivals, not drift
         self._estimator = OffsetDriftEstimator(window=window, refit_every=refit_every, latency_ns=0,
-                                               min_pairs_for_drift=50)
+                                               min_pairs_for_drift=50, max_abs_drift=max_drift_ppm * 1e-6,
+                                               clamp_drift=True, drift_prior=drift_prior_ppm * 1e-6)
         self._last: tuple[int, int] | None = None  # (unwrapped ms, host ns)
         self.tm: TmOffset | None = None
         self._latency_ns: float | None = None  # frozen, calibrated against TM

@@ -84,3 +84,49 @@ def test_without_tm_the_unknown_firmware_delay_shows():
     # the nominal delay misses the 2.5 ms of processing, a bias TM calibration removes
     assert 2000 < result["estimator"]["mean_us"] < 3500
     assert abs(result["drift_ppm_estimated"] + 30.0) < 5.0
+
+
+@pytest.mark.parametrize("log", ["exp1", "exp2"])
+def test_real_receive_jitter_from_the_breezyslam_logs(lrf_dir, log):
+    """Arrival jitter replayed from real URG-04LX logs (an application polling on a loaded rover: tens of
+    ms, late for long stretches). The drift prior keeps the estimate within a few ms where a driver that
+    trusts arrivals is off by the jitter itself."""
+    from headrig.drivers.urg.clocksim import envelope_jitter_ns
+    from headrig.drivers.urg.twin import load_breezyslam_log
+
+    host_us, _ = load_breezyslam_log(lrf_dir / f"breezyslam_{log}_urg04lx_mines_rover.dat")
+    jitter = envelope_jitter_ns(host_us * 1000)
+    result = simulate(drift_ppm=50.0, seed=1, arrival_jitter_ns=jitter, warmup_s=10.0)
+    print(log, "jitter median ms", np.median(jitter) / 1e6, result["estimator"], result["naive"])
+    assert np.median(jitter) > 30e6  # really heavy
+    assert result["estimator_all"]["max_abs_us"] < 5000
+    assert result["naive"]["median_abs_us"] > 8 * result["estimator"]["median_abs_us"]
+
+
+def test_offset_drift_estimator_options():
+    """headrig.clock additions used here: drift clamped to a physical bound, and shrunk by a prior when
+    the envelope does not hold the floor of the window."""
+    from headrig.clock import OffsetDriftEstimator
+
+    rng = np.random.default_rng(0)
+    d = np.arange(600) * 100 * MS_NS
+    true_drift = 40e-6
+    host = 5 * 10**18 + (d * (1 + true_drift)).astype(np.int64)
+    late = np.where(np.arange(600) > 300, 30 * MS_NS, 0)  # the second half arrives 30 ms late
+    arrivals = host + rng.uniform(0, MS_NS, 600).astype(np.int64) + late
+    plain = OffsetDriftEstimator(window=600)
+    clamped = OffsetDriftEstimator(window=600, max_abs_drift=200e-6, clamp_drift=True)
+    prior = OffsetDriftEstimator(window=600, max_abs_drift=200e-6, clamp_drift=True, drift_prior=50e-6)
+    for est in (plain, clamped, prior):
+        for a, b in zip(d, arrivals):
+            est.add(int(a), int(b))
+    assert abs(prior.model.drift) <= 200e-6 and abs(clamped.model.drift) <= 200e-6
+    # the prior keeps the line close to the truth at the newest pair despite the late half
+    err_prior = abs(prior.to_host_ns(int(d[-1])) - host[-1])
+    err_plain = abs(plain.to_host_ns(int(d[-1])) - host[-1])
+    assert err_prior <= err_plain + MS_NS
+    # stationary jitter: the prior changes nothing
+    calm = OffsetDriftEstimator(window=600, drift_prior=50e-6)
+    for a, b in zip(d, host + rng.uniform(0, MS_NS, 600).astype(np.int64)):
+        calm.add(int(a), int(b))
+    assert abs(calm.model.drift - true_drift / (1 + true_drift)) < 2e-6
