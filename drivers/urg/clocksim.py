@@ -76,7 +76,7 @@ def simulate(duration_s: float = 600.0, drift_ppm: float = 50.0, seed: int = 0, 
         return host_boot + (dev_ns - counter_start_ms * MS_NS) / rate
 
     def counter(host_ns: float) -> int:
-        return int(math.floor(device_ns(host_ns) / MS_NS)) % (1 << 24)
+        return math.floor(device_ns(host_ns) / MS_NS) % (1 << 24)
 
     nominal = nominal_delivery_latency_ns(725, geo.step_period_ns, link.reply_bytes, link.link_bytes_per_s)
     clock = UrgClock(nominal)

@@ -24,6 +24,7 @@ Topics: ``/laser/<x>/scan`` for a device named ``laser_<x>`` (else ``/laser/<nam
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import logging
 import threading
@@ -402,19 +403,13 @@ class UrgDevice(Device):
                     port.flush()
             except Exception:  # the port may be gone already
                 pass
-            try:
-                port.close()
-            except Exception:
-                pass
         self._release()
 
     def _release(self) -> None:
         port, self._port = self._port, None
         if port is not None:
-            try:
+            with contextlib.suppress(Exception):
                 port.close()
-            except Exception:
-                pass
         with _CLAIMS_LOCK:
             if self._claimed is not None and _CLAIMS.get(self._claimed) == self.name:
                 del _CLAIMS[self._claimed]
@@ -456,6 +451,7 @@ class UrgDevice(Device):
             self.count_error("status", f"stream status {reply.status}: {meaning}")
             if status_is_hardware_fault(cmd, reply.status):
                 self.hardware_fault = f"status {reply.status}: {meaning}"
+                self.counters["hardware_faults"] += 1
             elif reply.status == "98":
                 self.hardware_fault = ""
             return
@@ -513,6 +509,7 @@ class UrgDevice(Device):
             ("unexpected_replies", str(self.counters["unexpected_replies"])),
             ("identity_checksum_warnings", str(self.counters["identity_checksum_warnings"])),
             ("scip1_switches", str(self.switched_from_scip1)),
+            ("hardware_faults", str(self.counters["hardware_faults"])),
             ("tm_syncs", str(self.counters["tm_syncs"])),
         ]
         if self.status_fields.get("STAT"):

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -659,7 +659,7 @@ def _decode_scan(raw: bytes, echo: Echo, status: str, rest: list[bytes], termina
         n = len(line)
         if n < 2 or (sum(line[:-1]) & 0x3F) + CHAR_OFFSET != line[-1]:
             bad.append(i)
-        if n != LINE_PAYLOAD + 1 and i != last or n > LINE_PAYLOAD + 1:
+        if (n != LINE_PAYLOAD + 1 and i != last) or n > LINE_PAYLOAD + 1:
             short.append(i)
     if bad:
         first = data_lines[bad[0]]
@@ -955,7 +955,7 @@ class FramerCounters:
     unterminated: int = 0
 
     def as_dict(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in self.__slots__}  # type: ignore[attr-defined]
+        return {name: getattr(self, name) for name in self.__slots__}
 
 
 def _is_header(echo_line: bytes, status_line: bytes) -> bool:
@@ -1118,13 +1118,58 @@ def decode_stream(data: bytes, chunk_size: int | None = None) -> tuple[list[Repl
 
 
 __all__ = [
-    "CHAR_OFFSET", "ERROR_CODE_LIMIT", "ERROR_CODE_MEANINGS", "LINE_PAYLOAD", "TIMESTAMP_MODULUS", "URG_04LX",
-    "Echo", "FramerCounters", "Framer", "Geometry", "Reply", "ScanRequest", "ScanTiming", "StreamDecoder",
-    "check_char", "cluster_values", "cmd_bm", "cmd_cr", "cmd_hs", "cmd_ii", "cmd_pp", "cmd_qt", "cmd_rs",
-    "cmd_scan", "cmd_scip2", "cmd_ss", "cmd_tm", "cmd_vv", "decode_reply", "decode_stream",
-    "decode_unchecked_values", "decode_value", "decode_values", "encode_command", "encode_data_block",
-    "encode_fields_reply", "encode_md_ack", "encode_md_reply", "encode_reply", "encode_scan_reply",
-    "encode_status", "encode_tm1_reply", "encode_value", "encode_values", "error_code_meaning",
-    "laser_scan_from_reply", "parse_echo", "ranges_from_values", "scan_timing", "status_is_hardware_fault",
-    "status_is_ok", "status_meaning", "values_from_ranges", "with_check",
+    "CHAR_OFFSET",
+    "ERROR_CODE_LIMIT",
+    "ERROR_CODE_MEANINGS",
+    "LINE_PAYLOAD",
+    "TIMESTAMP_MODULUS",
+    "URG_04LX",
+    "Echo",
+    "Framer",
+    "FramerCounters",
+    "Geometry",
+    "Reply",
+    "ScanRequest",
+    "ScanTiming",
+    "StreamDecoder",
+    "check_char",
+    "cluster_values",
+    "cmd_bm",
+    "cmd_cr",
+    "cmd_hs",
+    "cmd_ii",
+    "cmd_pp",
+    "cmd_qt",
+    "cmd_rs",
+    "cmd_scan",
+    "cmd_scip2",
+    "cmd_ss",
+    "cmd_tm",
+    "cmd_vv",
+    "decode_reply",
+    "decode_stream",
+    "decode_unchecked_values",
+    "decode_value",
+    "decode_values",
+    "encode_command",
+    "encode_data_block",
+    "encode_fields_reply",
+    "encode_md_ack",
+    "encode_md_reply",
+    "encode_reply",
+    "encode_scan_reply",
+    "encode_status",
+    "encode_tm1_reply",
+    "encode_value",
+    "encode_values",
+    "error_code_meaning",
+    "laser_scan_from_reply",
+    "parse_echo",
+    "ranges_from_values",
+    "scan_timing",
+    "status_is_hardware_fault",
+    "status_is_ok",
+    "status_meaning",
+    "values_from_ranges",
+    "with_check",
 ]

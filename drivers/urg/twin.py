@@ -43,7 +43,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -310,7 +310,7 @@ class UrgTwin:
         return round(self.boot_ns + (device_ns - self.counter_start_ms * MS_NS) / (1.0 + self.drift_ppm * 1e-6))
 
     def counter_ms(self, t_ns: int) -> int:
-        return int(math.floor(self.device_ns(t_ns) / MS_NS)) % TIMESTAMP_MODULUS
+        return math.floor(self.device_ns(t_ns) / MS_NS) % TIMESTAMP_MODULUS
 
     @property
     def motor_period_dev_ns(self) -> float:
@@ -512,7 +512,7 @@ class UrgTwin:
         values = cluster_values(raw, req.first_step, req.last_step, req.cluster)
         if req.width == 2:
             values = np.minimum(values, 4095)
-        ts = int(math.floor(step0_dev / MS_NS)) % TIMESTAMP_MODULUS
+        ts = math.floor(step0_dev / MS_NS) % TIMESTAMP_MODULUS
         if stream.single:
             data = encode_scan_reply(req, ts, values)
             self._stream = None

@@ -26,7 +26,7 @@ def test_json_for_identity_replies(cli, fixtures):
     res = cli("decode", "urg", fixtures / "wiki_urg04lx_fw3.1.00_VV_reply.bin", "--json")
     assert res.code == 0, res
     (rec,) = records(res.out)
-    assert REQUIRED <= set(rec)
+    assert set(rec) >= REQUIRED
     assert rec["echo"] == "VV" and rec["status"] == "00" and rec["valid"] and rec["error"] is None
     assert rec["fields"]["SERI"] == "H0614967" and rec["ranges_mm"] is None and rec["first_step"] is None
 
@@ -36,7 +36,7 @@ def test_json_for_scans_matches_expected(cli, scip_dir):
         res = cli("decode", "urg", path, "--json")
         assert res.code == 0, res
         recs = records(res.out)
-        assert recs and all(REQUIRED <= set(r) for r in recs)
+        assert recs and all(set(r) >= REQUIRED for r in recs)
         expected_path = path.with_suffix(".expected.json")
         if not expected_path.exists():
             continue
@@ -49,7 +49,7 @@ def test_json_for_scans_matches_expected(cli, scip_dir):
             assert rec["ranges_mm"] == expected["ranges_mm"] and rec["error"] is None
             assert rec["timestamp_ms"] == expected["timestamp_ms"]
         else:
-            assert rec["ranges_mm"] is None and isinstance(rec["error"], str) and rec["error"].endswith(")") or \
+            assert (rec["ranges_mm"] is None and isinstance(rec["error"], str) and rec["error"].endswith(")")) or \
                 "timestamp" in rec["error"]
             assert path.stem.split("_")[0] in ("E", "G")
 

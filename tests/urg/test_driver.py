@@ -73,7 +73,7 @@ def test_registered_and_configurable():
     assert rig.devices[0].options["serial"] == "H1620274"
     with pytest.raises(ConfigError, match="unknown key 'clustr'"):
         parse_rig({"device": [{"name": "l", "kind": "urg", "url": "x", "options": {"clustr": 2}}]})
-    with pytest.raises(ConfigError, match="cluster must be 0..99"):
+    with pytest.raises(ConfigError, match=r"cluster must be 0\.\.99"):
         parse_rig({"device": [{"name": "l", "kind": "urg", "url": "x", "options": {"cluster": 100}}]})
     with pytest.raises(ConfigError, match="needs a url"):
         parse_rig({"device": [{"name": "l", "kind": "urg"}]})
@@ -137,14 +137,11 @@ def test_survives_ten_minutes_of_faulty_stream(twins):
     bus = Bus()
     sub = bus.subscribe("test", ["/laser/*"], maxsize=100000)
     dev = urg("laser_vertical", url, bus, time_sync_exchanges=3)
-    hardware_fault_seen = []
     dev.start()
     t0 = time.monotonic()
     try:
         while dev.counters["scans"] < 6000 and time.monotonic() - t0 < 60:
-            if dev.hardware_fault and not hardware_fault_seen:
-                hardware_fault_seen.append(dev.diagnostic_status())
-            time.sleep(0.005)
+            time.sleep(0.01)
     finally:
         dev.stop()
     assert dev.counters["scans"] >= 6000, "10 minutes of scans did not get through in 60 s"
@@ -178,7 +175,7 @@ def test_survives_ten_minutes_of_faulty_stream(twins):
         1 for s in delivered if s.fault == "drop" and id(s) in published_ids)
     assert dev.errors["stall"] == 1 and dev.counters["gaps"] >= 1  # the long stall; the short one is a gap
     assert dev.errors["disconnect"] >= kinds["disconnect"] + 1 and dev.reconnects >= 3
-    assert dev.errors["status"] == 2 and hardware_fault_seen and hardware_fault_seen[0].level == DIAG_ERROR
+    assert dev.errors["status"] == 2 and dev.counters["hardware_faults"] == 1
     assert dev.hardware_fault == ""  # status 98 cleared it
     assert dev.switched_from_scip1 == 1 + kinds["disconnect"]  # every reboot comes back in SCIP 1.1
     # back within 2 s of the sensor reappearing, after each unplug and after the long stall
@@ -261,6 +258,20 @@ def test_recovers_a_sensor_left_in_time_adjust_mode_or_streaming(twins):
         scans = [e.message for e in drain(sub)]
         assert scans and all(len(s.ranges_mm) == 682 for s in scans), name
         assert not twin.tm_mode
+
+
+def test_hardware_fault_status_raises_the_diagnostic_level():
+    from headrig.drivers.urg.protocol import ScanRequest, decode_reply, encode_reply
+
+    dev = urg("laser_horizontal", "urgtwin://x", Bus())
+    dev.state = "running"
+    dev._last_message_mono = time.monotonic_ns()
+    dev._handle(decode_reply(encode_reply(ScanRequest().echo(), "55")), 0)
+    status = dev.diagnostic_status()
+    assert status.level == DIAG_ERROR and "hardware fault: status 55" in status.message
+    assert status.value("hardware_fault").startswith("status 55: hardware trouble")
+    dev._handle(decode_reply(encode_reply(ScanRequest().echo(), "98")), 0)
+    assert dev.diagnostic_status().level != DIAG_ERROR and dev.errors["status"] == 2
 
 
 def test_raw_log_redecodes_to_identical_scans():

@@ -8,6 +8,7 @@ raises :class:`serial.SerialException` on open, read and write, as a vanished ``
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
@@ -19,7 +20,9 @@ class Serial(SerialBase):
 
     BAUDRATES = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
 
-    def __init__(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
+    is_open: bool
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         self._twin: UrgTwin | None = None
         self._conn: int | None = None
         super().__init__(*args, **kwargs)
@@ -84,7 +87,7 @@ class Serial(SerialBase):
             time.sleep(min(max(wait, 0.0002), 0.05))
         return bytes(out)
 
-    def write(self, data: bytes) -> int:  # type: ignore[override]
+    def write(self, data: bytes) -> int:
         twin, conn = self._live()
         try:
             return twin.write(conn, bytes(data))
