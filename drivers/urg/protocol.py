@@ -553,7 +553,9 @@ def decode_reply(raw: bytes, terminated: bool = True) -> Reply:
     body = raw
     while body.endswith(b"\n"):
         body = body[:-1]
-    lines = [ln[:-1] if ln.endswith(b"\r") else ln for ln in body.split(b"\n")]
+    lines = body.split(b"\n")
+    if b"\r" in body:  # tolerate CR LF line ends
+        lines = [ln[:-1] if ln.endswith(b"\r") else ln for ln in lines]
     echo = parse_echo(lines[0])
     where = f"URG reply to {echo.text!r}"
     if len(lines) < 2:
@@ -633,6 +635,42 @@ def _decode_fields(raw: bytes, echo: Echo, status: str, rest: list[bytes], termi
                  checksum_errors=len(bad_lines), bad_data_lines=tuple(bad_lines), terminated=terminated)
 
 
+_LINE = LINE_PAYLOAD + 2  # payload, check character, LF
+
+
+def _fast_scan_values(raw: bytes, n_lines: int, scan: ScanRequest) -> np.ndarray | None:
+    """The values of a well-formed scan reply, checked in one vectorised pass; None if anything is off
+    (then the line-by-line path finds and reports it)."""
+    expected = scan.n_values * scan.width
+    full, tail = divmod(expected, LINE_PAYLOAD)
+    if expected == 0 or n_lines != full + (1 if tail else 0):
+        return None
+    start = raw.find(b"\n", raw.find(b"\n", raw.find(b"\n") + 1) + 1) + 1
+    size = full * _LINE + (tail + 2 if tail else 0)
+    if start <= 0 or len(raw) < start + size:
+        return None
+    arr = np.frombuffer(raw, dtype=np.uint8, count=size, offset=start)
+    block = arr[:full * _LINE].reshape(full, _LINE)
+    if full and (not (block[:, -1] == 0x0A).all() or not (
+            ((block[:, :LINE_PAYLOAD].sum(axis=1, dtype=np.int64) & 0x3F) + CHAR_OFFSET) == block[:, LINE_PAYLOAD]
+    ).all()):
+        return None
+    payload = block[:, :LINE_PAYLOAD].ravel()
+    if tail:
+        last = arr[full * _LINE:]
+        if last[-1] != 0x0A or (int(last[:tail].sum()) & 0x3F) + CHAR_OFFSET != last[tail]:
+            return None
+        payload = np.concatenate((payload, last[:tail]))
+    # one pass for the range check: (c - 0x30) as uint8 wraps below '0', so > 0x3F catches both ends
+    six = payload - np.uint8(CHAR_OFFSET)
+    if int(six.max()) > 0x3F:
+        return None
+    six = six.reshape(-1, scan.width).astype(np.int64)
+    if scan.width == 3:
+        return (six[:, 0] << 12) | (six[:, 1] << 6) | six[:, 2]
+    return (six[:, 0] << 6) | six[:, 1]
+
+
 def _decode_scan(raw: bytes, echo: Echo, status: str, rest: list[bytes], terminated: bool) -> Reply:
     scan = echo.scan
     assert scan is not None
@@ -652,6 +690,10 @@ def _decode_scan(raw: bytes, echo: Echo, status: str, rest: list[bytes], termina
     except ProtocolError as exc:
         return Reply(raw, echo, status, False, f"{where}: timestamp: {exc}", terminated=terminated)
     data_lines = rest[1:]
+    fast = _fast_scan_values(raw, len(data_lines), scan)
+    if fast is not None:
+        return Reply(raw, echo, status, True, None, timestamp_ms=timestamp, values=fast, terminated=terminated)
+    # the slow path says exactly what is wrong
     bad: list[int] = []
     short: list[int] = []
     last = len(data_lines) - 1
@@ -1030,13 +1072,13 @@ class Framer:
         if m is not None and m.start() > 0:
             return self._junk(m.start())
         # a reply that lost its terminator runs into the next: cut at the next header
-        offset = len(lines[0]) + len(lines[1]) + 2
+        lens = list(map(len, lines))
         for j in range(2, len(lines) - 1):
-            line = lines[j]
-            if (len(line) <= MAX_ECHO_LENGTH and len(lines[j + 1]) == 3 and _ECHO_FULL.fullmatch(line)
-                    and _is_header(line, lines[j + 1])):
-                return self._emit(decode_reply(block[:offset], terminated=False), offset)
-            offset += len(line) + 1
+            if lens[j] <= MAX_ECHO_LENGTH and lens[j + 1] == 3:
+                line = lines[j]
+                if _ECHO_FULL.fullmatch(line) and _is_header(line, lines[j + 1]):
+                    offset = sum(lens[:j]) + j
+                    return self._emit(decode_reply(block[:offset], terminated=False), offset)
         return self._emit(decode_reply(block, terminated=terminated), block_end)
 
     def _emit(self, reply: Reply, consumed: int) -> tuple[int, Reply]:
