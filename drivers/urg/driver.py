@@ -31,6 +31,7 @@ import threading
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any, ClassVar
+from urllib.parse import urlsplit
 
 import serial
 
@@ -126,13 +127,12 @@ def candidate_urls(url: str, alternates: tuple[str, ...] = ()) -> list[str]:
     for u in (url, *alternates):
         if not u:
             continue
-        if any(c in u for c in "*?["):
-            if u.lower().startswith("urgtwin://"):
-                out += matching_twin_urls(u)
-            elif "://" not in u:
-                out += sorted(glob.glob(u))
-            else:
-                out.append(u)
+        if u.lower().startswith("urgtwin://"):
+            # only the twin's name may be a pattern ('?' starts the standalone twin's options)
+            name = urlsplit(u).netloc
+            out += matching_twin_urls(u) if any(c in name for c in "*[") else [u]
+        elif "://" not in u and any(c in u for c in "*?["):
+            out += sorted(glob.glob(u))
         else:
             out.append(u)
     return list(dict.fromkeys(out))
@@ -191,6 +191,7 @@ class UrgDevice(Device):
         self._stall_ns = 0
         self._junk_runs_seen = 0
         self._streamed_this_connection = False
+        self._warned_unpinned = False
         self.last_scan_stamp_ns = 0
 
     # ------------------------------------------------------------------ transport
@@ -199,13 +200,13 @@ class UrgDevice(Device):
         try:
             return serial.serial_for_url(url, baudrate=self.options.baudrate, timeout=0.05, write_timeout=1.0)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise DeviceOpenError(f"{self.name}: cannot open {url}: {exc}") from exc
+            raise DeviceOpenError(f"cannot open {url}: {exc}") from exc
 
     def _write(self, data: bytes) -> None:
         try:
             self._port.write(data)
         except (serial.SerialException, OSError) as exc:
-            raise DeviceDisconnectedError(f"{self.name}: write to {self.url_in_use} failed: {exc}") from exc
+            raise DeviceDisconnectedError(f"write to {self.url_in_use} failed: {exc}") from exc
         if self.options.record_raw:
             self.emit_raw(data, now_ns(), "tx")
 
@@ -215,7 +216,7 @@ class UrgDevice(Device):
             waiting = self._port.in_waiting
             data = self._port.read(max(1, min(waiting, 1 << 16)))
         except (serial.SerialException, OSError) as exc:
-            raise DeviceDisconnectedError(f"{self.name}: read from {self.url_in_use} failed: {exc}") from exc
+            raise DeviceDisconnectedError(f"read from {self.url_in_use} failed: {exc}") from exc
         arrival = now_ns()
         if data and self.options.record_raw:
             self.emit_raw(data, arrival)
@@ -238,14 +239,14 @@ class UrgDevice(Device):
         deadline = monotonic_ns() + int(self.options.reply_timeout_s * 1e9)
         while monotonic_ns() < deadline:
             if self.stopping:
-                raise DeviceOpenError(f"{self.name}: stopped while waiting for {echo!r}")
+                raise DeviceOpenError(f"stopped while waiting for {echo!r}")
             data, arrival = self._read()
             for reply in self._feed(data):
                 if reply.echo.text == echo:
                     return reply, sent, arrival
                 self.counters["drained_replies"] += 1
         raise DeviceOpenError(
-            f"{self.name}: no answer to {what or echo!r} within {self.options.reply_timeout_s:.1f} s at "
+            f"no answer to {what or echo!r} within {self.options.reply_timeout_s:.1f} s at "
             f"{self.url_in_use} (not a URG, wrong bit rate, or still booting: a URG-04LX can take up to 30 s "
             "after power-up)")
 
@@ -258,7 +259,7 @@ class UrgDevice(Device):
             last = _LAST_SEEN[opts.serial]
             candidates = [last] + [c for c in candidates if c != last]
         if not candidates:
-            raise DeviceOpenError(f"{self.name}: no port matches {self.config.url!r}"
+            raise DeviceOpenError(f"no port matches {self.config.url!r}"
                                   + (f" or {list(opts.alternate_urls)}" if opts.alternate_urls else ""))
         notes: list[str] = []
         for url in candidates:
@@ -275,12 +276,12 @@ class UrgDevice(Device):
             except _WrongUnit as wrong:
                 notes.append(f"{url}: unit {wrong.serial_number or '(no SERI)'}")
             except DeviceError as exc:
-                notes.append(str(exc).removeprefix(f"{self.name}: "))
+                notes.append(str(exc))
             self._release()
         if opts.serial:
-            raise DeviceOpenError(f"{self.name}: no URG with serial {opts.serial} found; tried "
+            raise DeviceOpenError(f"no URG with serial {opts.serial} found; tried "
                                   + "; ".join(notes))
-        raise DeviceOpenError(f"{self.name}: " + "; ".join(notes))
+        raise DeviceOpenError("; ".join(notes))
 
     def _bring_up(self, url: str) -> None:
         opts: UrgOptions = self.options
@@ -290,11 +291,11 @@ class UrgDevice(Device):
         try:
             self._port.reset_input_buffer()
         except (serial.SerialException, OSError) as exc:
-            raise DeviceOpenError(f"{self.name}: cannot flush {url}: {exc}") from exc
+            raise DeviceOpenError(f"cannot flush {url}: {exc}") from exc
         self._ensure_scip2()
         vv, _, _ = self._transact(cmd_vv())
         if vv.status != "00" or vv.fields is None:
-            raise DeviceOpenError(f"{self.name}: VV at {url} failed: {vv.error}")
+            raise DeviceOpenError(f"VV at {url} failed: {vv.error}")
         if not vv.valid:
             # some URG-04LX firmware gets VV check characters wrong (urg_c PR #4): warn, carry on
             self.counters["identity_checksum_warnings"] += 1
@@ -305,13 +306,13 @@ class UrgDevice(Device):
             raise _WrongUnit(serial_number)
         pp, _, _ = self._transact(cmd_pp())
         if pp.fields is None or pp.status != "00":
-            raise DeviceOpenError(f"{self.name}: PP at {url} failed: {pp.error}")
+            raise DeviceOpenError(f"PP at {url} failed: {pp.error}")
         if not pp.valid:
             self.counters["identity_checksum_warnings"] += 1
         try:
             geometry = Geometry.from_pp_fields(pp.fields)
         except ProtocolError as exc:
-            raise DeviceOpenError(f"{self.name}: {exc}") from exc
+            raise DeviceOpenError(str(exc)) from exc
         ii, _, _ = self._transact(cmd_ii())
         if ii.fields is not None:
             self.status_fields = dict(ii.fields)
@@ -330,11 +331,11 @@ class UrgDevice(Device):
             self._time_sync(opts.time_sync_exchanges)
         bm, _, _ = self._transact(cmd_bm())
         if bm.status not in ("00", "02"):
-            raise DeviceOpenError(f"{self.name}: BM (laser on) failed: status {bm.status}: "
+            raise DeviceOpenError(f"BM (laser on) failed: status {bm.status}: "
                                   f"{status_meaning('BM', bm.status)}")
         ack, _, _ = self._transact(request.encode())
         if ack.status != "00":
-            raise DeviceOpenError(f"{self.name}: {request.echo()} refused: status {ack.status}: "
+            raise DeviceOpenError(f"{request.echo()} refused: status {ack.status}: "
                                   f"{status_meaning(request.command, ack.status)}")
         self._stall_ns = int(1e9 * (opts.stall_timeout_s or max(
             1.0, 16 * geometry.scan_period_ns * (opts.skip + 1) / 1e9)))
@@ -344,13 +345,17 @@ class UrgDevice(Device):
             _LAST_SEEN[serial_number] = url
         log.info("%s: streaming %s from %s (%s, SERI %s, FIRM %s)", self.name, request.echo(), url,
                  self.identity.get("PROD", "?"), serial_number, self.identity.get("FIRM", "?"))
+        if not opts.serial and not self._warned_unpinned:
+            self._warned_unpinned = True
+            log.warning("%s: no options.serial set: this entry means whichever URG answers at %s (SERI %s); "
+                        "set serial = %r to pin it", self.name, url, serial_number, serial_number)
 
     def _ensure_scip2(self) -> None:
         qt, _, _ = self._transact(cmd_qt(), "QT (protocol check)")
         if qt.scip1:
             switch, _, _ = self._transact(cmd_scip2())
             if switch.status not in ("0", "0E"):
-                raise DeviceOpenError(f"{self.name}: SCIP2.0 refused by a SCIP 1.1 sensor (status "
+                raise DeviceOpenError(f"SCIP2.0 refused by a SCIP 1.1 sensor (status "
                                       f"{switch.status!r}); its firmware may be SCIP 1.0 only and need updating")
             self.switched_from_scip1 += 1
             qt, _, _ = self._transact(cmd_qt())
@@ -359,7 +364,7 @@ class UrgDevice(Device):
             self._transact(cmd_tm(2))
             qt, _, _ = self._transact(cmd_qt())
         if qt.status != "00":
-            raise DeviceOpenError(f"{self.name}: QT answered {qt.status!r} "
+            raise DeviceOpenError(f"QT answered {qt.status!r} "
                                   f"({status_meaning('QT', qt.status)}), expected 00")
 
     def _time_sync(self, exchanges: int) -> None:
@@ -424,7 +429,7 @@ class UrgDevice(Device):
                 self._handle(reply, arrival)
         if monotonic_ns() - self._last_scan_mono > self._stall_ns:
             self.count_error("stall", f"no valid scan for {self._stall_ns / 1e9:.1f} s")
-            raise DeviceError(f"{self.name}: stream stalled (no valid scan for {self._stall_ns / 1e9:.1f} s)")
+            raise DeviceError(f"stream stalled (no valid scan for {self._stall_ns / 1e9:.1f} s)")
 
     def _handle(self, reply: Reply, arrival_ns: int) -> None:
         cmd = reply.command

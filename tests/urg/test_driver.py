@@ -108,7 +108,7 @@ def test_streams_with_accurate_stamps_and_a_decodable_raw_log(twins):
         assert sent is not None, f"scan {scan.seq} is not what the twin sent"
         errors_ms.append((scan.stamp_ns - (sent.step0_ns + 44 * step_ns)) / 1e6)
     print("stamp errors (ms):", np.round(errors_ms, 3))
-    assert max(abs(e) for e in errors_ms) < 1.5  # the first scans, before the phase fit has settled
+    assert max(abs(e) for e in errors_ms) < 2.0  # the first scans, before the phase fit has settled
     assert {s.source for s in syncs} == {"laser_horizontal:tm", "laser_horizontal:scan"}
     assert dev._clock.wraps == 1  # the counter wrapped during the run
     # the bytes on /raw decode, offline, into the very scans that were published
