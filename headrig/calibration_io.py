@@ -20,7 +20,8 @@ Formats (all round-trip to the same numbers; see ``tests/stereo/test_calibration
     ``T_BS`` (camera pose in the body/IMU frame), so ``T_c1_c0 = T_BS1⁻¹·T_BS0`` and ``T_cam_imu = T_BS0⁻¹``.
 
 :func:`read_calibration` also returns the original files' bytes, which the stereo driver hands to the
-recorder as MCAP attachments.
+recorder as MCAP attachments. The model classes are re-exported here for code that must not import
+``headrig.fusion`` directly (drivers).
 """
 
 from __future__ import annotations
@@ -492,6 +493,8 @@ def camera_infos_from_files(paths: Sequence[str | Path]) -> tuple[CameraInfo, Ca
 
 __all__ = [
     "FORMATS",
+    "CameraModel",
+    "StereoCalibration",
     "YAML_MEDIA_TYPE",
     "CalibrationBundle",
     "camera_info_from_ros_yaml",

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 #: device kind -> Device subclass (see headrig.device.Device)
 DEVICE_KINDS: dict[str, str] = {
     "pattern": "headrig.testsource:PatternDevice",
+    "stereo": "headrig.drivers.stereo.device:StereoDevice",
 }
 
 #: subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int`` (and a docstring = help)
@@ -30,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "salvage": "headrig.cli.salvage",
     "bench": "headrig.cli.bench",
     "decode": "headrig.cli.decode",
+    "calibrate": "headrig.cli.calibrate",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
@@ -38,6 +40,7 @@ DECODERS: dict[str, str] = {}
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "stereo": "headrig.benchmarks.stereo:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
