@@ -1,0 +1,1 @@
+"""Benchmarks run by ``headrig bench AREA`` (listed in headrig.registry.BENCHES)."""

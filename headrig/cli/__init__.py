@@ -1,0 +1,1 @@
+"""headrig command-line interface (subcommands are listed in headrig.registry.COMMANDS)."""
