@@ -110,7 +110,10 @@ def to_opencv_yaml(calib: StereoCalibration) -> str:
     """The calibration as OpenCV FileStorage YAML text (readable by ``cv2.FileStorage``)."""
     import cv2
 
-    rect = calib.rectify()
+    try:
+        rect: StereoRectification | None = calib.rectify()
+    except CalibrationModelError:
+        rect = None  # a degenerate geometry has no rectification; the calibration itself is still written
     fs = cv2.FileStorage("calibration.yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY
                          | cv2.FILE_STORAGE_FORMAT_YAML)
     fs.write("image_width", calib.left.width)
@@ -124,8 +127,9 @@ def to_opencv_yaml(calib: StereoCalibration) -> str:
     fs.write("D2", calib.right.d.reshape(1, -1))
     fs.write("R", calib.rotation)
     fs.write("T", calib.translation_m.reshape(3, 1))
-    for name in ("r1", "r2", "p1", "p2", "q"):
-        fs.write(name.upper(), getattr(rect, name))
+    if rect is not None:
+        for name in ("r1", "r2", "p1", "p2", "q"):
+            fs.write(name.upper(), getattr(rect, name))
     if calib.t_cam_imu is not None:
         fs.write("T_cam_imu", calib.t_cam_imu)
     if calib.timeshift_cam_imu_s is not None:
@@ -213,7 +217,10 @@ def to_ros_yaml(info: CameraInfo, camera_name: str) -> str:
 
 def ros_yaml_pair(calib: StereoCalibration) -> tuple[str, str]:
     """(left.yaml, right.yaml) texts for a stereo calibration."""
-    info_l, info_r = calib.camera_infos(0)
+    try:
+        info_l, info_r = calib.camera_infos(0)
+    except CalibrationModelError as exc:
+        raise CalibrationError(f"cannot rectify this calibration, so it has no ROS camera_info form: {exc}") from exc
     return to_ros_yaml(info_l, calib.left.name or "left"), to_ros_yaml(info_r, calib.right.name or "right")
 
 

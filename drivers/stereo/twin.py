@@ -70,15 +70,18 @@ class PatternRenderer:
         self.baseline_m = baseline_m
         self.wall_depth_m = wall_depth_m
         rng = np.random.default_rng(seed)
-        # texels about one image pixel at the wall; blurred so the texture is band-limited (no aliasing)
+        # about one texel per image pixel where each plane usually is (wall 3 m, board from 1 m), blurred so
+        # the texture is band-limited: an aliased texture would look different to the two cameras
         self.texels_per_m = self.focal_px / wall_depth_m
         size = 1024
         noise = rng.integers(0, 256, (size, size, 3), dtype=np.uint8)
         self._wall = cv2.GaussianBlur(noise, (0, 0), 1.2)
-        noise2 = rng.integers(0, 256, (size // 2, size // 2, 3), dtype=np.uint8)
-        self._board = cv2.GaussianBlur(noise2, (0, 0), 1.0)
-        self._board[::32, :] = 255  # a few lines so the board reads as one object
-        self._board[:, ::32] = 255
+        board_w = max(64, round(0.7 * self.focal_px / 1.0))
+        noise2 = rng.integers(0, 256, (round(board_w * 5 / 7), board_w, 3), dtype=np.uint8)
+        self._board = cv2.GaussianBlur(noise2, (0, 0), 1.2)
+        edge = max(2, board_w // 60)
+        self._board[:edge], self._board[-edge:] = 255, 255  # a light frame so the board reads as one object
+        self._board[:, :edge], self._board[:, -edge:] = 255, 255
 
     def scene(self, t_ns: int) -> dict[str, float]:
         """Scripted poses at time ``t_ns``: wall texture shift, board centre and depth (m)."""
