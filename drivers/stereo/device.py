@@ -134,7 +134,9 @@ class StereoDevice(Device):
     Options = StereoOptions
 
     def __init__(self, config: DeviceConfig, bus: Any, options: Any = None,
-                 source: FrameSource | None = None) -> None:
+                 source: FrameSource | None = None, calibration: StereoCalibration | None = None) -> None:
+        """``source`` replaces the one the URL names (a custom camera, e.g. an IIDC binding);
+        ``calibration`` replaces the configured one."""
         super().__init__(config, bus, options)
         opts: StereoOptions = self.options
         if config.frame_id in ("", config.name):
@@ -148,8 +150,14 @@ class StereoDevice(Device):
         if self.source_kind == "twin":
             self._renderer = twin_renderer(config.url.removeprefix("twin://"), opts.width, opts.height,
                                            opts.hfov_deg, opts.baseline_mm / 1000.0, opts.seed)
-        self.calibration, self.calibration_files, self.calibration_status = self._load_calibration()
+        if calibration is not None:
+            self.calibration: StereoCalibration | None = calibration
+            self.calibration_files: tuple[tuple[str, bytes], ...] = ()
+            self.calibration_status = f"given ({calibration.source or 'in code'})"
+        else:
+            self.calibration, self.calibration_files, self.calibration_status = self._load_calibration()
         self.source: FrameSource | None = None
+        self._last_source: FrameSource | None = None
         self.clock = OffsetDriftEstimator(window=300, refit_every=15)
         self.drops = DropCounter(opts.period_ns)
         self.pairs = 0
@@ -271,6 +279,7 @@ class StereoDevice(Device):
         except (OSError, ValueError) as exc:
             raise DeviceOpenError(f"{self.name}: cannot open {self.config.url}: {exc}") from exc
         self.source = source
+        self._last_source = source
         self._size_checked = False
 
     def close(self) -> None:
@@ -303,7 +312,8 @@ class StereoDevice(Device):
             stamp = capture.device_time_ns
         else:
             self.clock.add(capture.device_time_ns, capture.host_time_ns)
-            stamp = self.clock.to_host_ns(capture.device_time_ns)
+            # between refits the model can place a fast arrival's capture after it: never allow that
+            stamp = min(self.clock.to_host_ns(capture.device_time_ns), capture.host_time_ns)
         try:
             dropped = self.drops.update(capture.device_time_ns)
         except ProtocolError as exc:
@@ -353,8 +363,8 @@ class StereoDevice(Device):
         model = self.clock.model
         if model is not None:
             out += [("clock.offset_ns", f"{model.offset_ns:.0f}"), ("clock.drift_ppm", f"{model.drift_ppm:.2f}")]
-        if self.source is not None:
-            out += self.source.describe()
+        if self._last_source is not None:
+            out += self._last_source.describe()
         return out
 
     def diagnostic_status(self) -> DiagnosticStatus:

@@ -6,7 +6,6 @@ tested on synthetic streams with drops and jitter (``tests/stereo/test_frames.py
 
 from __future__ import annotations
 
-import statistics
 from collections import deque
 from dataclasses import dataclass
 
@@ -61,16 +60,22 @@ def split_side_by_side(frame: CameraFrame, swap: bool = False) -> StereoCapture:
 class DropCounter:
     """Counts frames missing from a stream from the gaps between their timestamps.
 
-    The frame period starts at ``nominal_period_ns`` and follows the median of the last ``window``
-    intervals (cameras rarely run at exactly the rate asked for); a gap of ``k`` periods (±½) means
-    ``k - 1`` lost frames.
+    The frame period is estimated from the last ``window`` gaps, each taken as a whole number of periods:
+    starting from ``nominal_period_ns`` (or a multiple/fraction of it, for a camera that ignored the rate it
+    was asked for), the largest period that makes the gaps near-integer multiples wins and is refined to the
+    median of gap / multiple. So drops do not bias it, and a camera at 14.985 instead of 15 fps is followed.
+    A gap of ``k`` periods (±½) means ``k - 1`` lost frames. The first few frames use the nominal period.
     """
 
-    def __init__(self, nominal_period_ns: int, window: int = 31) -> None:
+    CANDIDATE_FACTORS = (4.0, 3.0, 2.0, 1.0, 1 / 2, 1 / 3, 1 / 4)
+
+    def __init__(self, nominal_period_ns: int, window: int = 31, min_gaps: int = 4) -> None:
         if nominal_period_ns <= 0:
             raise ValueError(f"frame period must be > 0, found {nominal_period_ns} ns")
         self.nominal_period_ns = int(nominal_period_ns)
-        self._intervals: deque[int] = deque(maxlen=window)
+        self.min_gaps = min_gaps
+        self._gaps: deque[int] = deque(maxlen=window)
+        self._period = float(nominal_period_ns)
         self._last_time: int | None = None
         self.dropped = 0
         self.frames = 0
@@ -79,9 +84,21 @@ class DropCounter:
     @property
     def period_ns(self) -> int:
         """Current estimate of the frame period."""
-        if len(self._intervals) >= 5:
-            return int(statistics.median(self._intervals))
-        return self.nominal_period_ns
+        return round(self._period)
+
+    def _estimate(self) -> float:
+        if len(self._gaps) < self.min_gaps:
+            return float(self.nominal_period_ns)
+        gaps = np.asarray(self._gaps, dtype=np.float64)
+        for factor in self.CANDIDATE_FACTORS:
+            period = self.nominal_period_ns * factor
+            for _ in range(2):
+                multiples = np.maximum(1.0, np.round(gaps / period))
+                period = float(np.median(gaps / multiples))
+            ratio = gaps / period
+            if np.median(np.abs(ratio - np.round(ratio))) < 0.15 and np.min(ratio) > 0.6:
+                return period
+        return float(self.nominal_period_ns)
 
     def update(self, time_ns: int) -> int:
         """Account for the next frame; returns the number of frames lost just before it.
@@ -95,11 +112,9 @@ class DropCounter:
         lost = 0
         if self._last_time is not None:
             gap = time_ns - self._last_time
-            period = self.period_ns
-            lost = max(0, round(gap / period) - 1)
-            # intervals well within one period train the estimate; gaps spanning drops are kept out
-            if gap < 1.5 * period or len(self._intervals) < 5:
-                self._intervals.append(gap if lost == 0 else gap // (lost + 1))
+            self._gaps.append(gap)
+            self._period = self._estimate()
+            lost = max(0, round(gap / self._period) - 1)
         self._last_time = time_ns
         self.frames += 1
         self.dropped += lost

@@ -45,6 +45,9 @@ class Camera(ABC):
 
     #: True when ``device_time_ns`` is already on the host UNIX clock (no clock model needed)
     device_clock_is_unix: bool = False
+    #: True when :meth:`read` waits for frames in real time (a live camera); False for offline sources
+    #: that deliver as fast as asked (then two of them are read in lockstep, not on threads)
+    paced: bool = True
     finished: bool = False
 
     @abstractmethod
@@ -127,6 +130,7 @@ class OpenCVCamera(Camera):
         self.finished = False
         # a video file's presentation times are put on the UNIX clock at open
         self.device_clock_is_unix = backend == "file"
+        self.paced = backend == "v4l2" or realtime
         self._t0_unix = 0
         self._t0_mono = 0
 
@@ -277,10 +281,13 @@ class TwoCameraSource(FrameSource):
         self._ready: deque[StereoCapture] = deque()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+        self._last = {"left": -1, "right": -1}
+        # live cameras each get a reader thread; offline ones are merged in time order on the caller's thread
+        self.threaded = left.paced or right.paced
 
     @property
     def finished(self) -> bool:
-        return self.left.finished and self.right.finished and not self._ready
+        return (self.left.finished or self.right.finished) and not self._ready
 
     def open(self) -> None:
         self.left.open()
@@ -293,6 +300,9 @@ class TwoCameraSource(FrameSource):
         self._frames = queue.Queue(maxsize=64)
         self._ready.clear()
         self.pairer = FramePairer(self.pairer.max_offset_ns, self.pairer.max_queue)
+        self._last = {"left": -1, "right": -1}
+        if not self.threaded:
+            return
         self._threads = [threading.Thread(target=self._reader, args=(side, cam), daemon=True,
                                           name=f"stereo-{side}")
                          for side, cam in (("left", self.left), ("right", self.right))]
@@ -318,6 +328,8 @@ class TwoCameraSource(FrameSource):
                     continue
 
     def read(self, timeout_s: float) -> StereoCapture | None:
+        if not self.threaded:
+            return self._read_lockstep(timeout_s)
         deadline = time.monotonic() + timeout_s
         while not self._ready:
             remaining = deadline - time.monotonic()
@@ -330,6 +342,18 @@ class TwoCameraSource(FrameSource):
             if isinstance(item, BaseException):
                 raise item
             for lf, rf in self.pairer.push(side, item):
+                self._ready.append(pair_capture(lf, rf))
+        return self._ready.popleft()
+
+    def _read_lockstep(self, timeout_s: float) -> StereoCapture | None:
+        while not self._ready:
+            side = "left" if self._last["left"] <= self._last["right"] else "right"
+            camera = self.left if side == "left" else self.right
+            frame = camera.read(timeout_s)
+            if frame is None:
+                return None
+            self._last[side] = frame.device_time_ns
+            for lf, rf in self.pairer.push(side, frame):
                 self._ready.append(pair_capture(lf, rf))
         return self._ready.popleft()
 

@@ -164,6 +164,7 @@ class TwinCamera(Camera):
         self.view = view
         self.realtime = realtime
         self.device_clock_is_unix = not realtime
+        self.paced = realtime
         self.drop_probability = drop_probability
         self.drop_frames = frozenset(drop_frames)
         self.jitter_ns = jitter_ns
