@@ -21,11 +21,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import cv2
 import numpy as np
 
 from headrig.messages import CameraInfo, FrameTransform
+
+# OpenCV's stubs reject plain lists of numpy arrays in several calibration calls; call those untyped
+_cv: Any = cv2
 
 DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "equidistant")
 
@@ -413,7 +417,8 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> tuple[np.ndarray, np.nd
     corners, ids, _marker_corners, _marker_ids = detector.detectBoard(grey)
     if ids is None or len(ids) < 6:
         return None
-    obj, img = board.charuco_board().matchImagePoints(corners, ids)
+    board_any: Any = board.charuco_board()
+    obj, img = board_any.matchImagePoints(corners, ids)
     return obj.reshape(-1, 3).astype(np.float32), img.reshape(-1, 2).astype(np.float32)
 
 
@@ -495,7 +500,7 @@ def calibrate_stereo(
         img = [v[1].reshape(-1, 1, 2).astype(np.float64) for v in views]
         if fisheye:
             flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
-            rms, k, d, _r, _t = cv2.fisheye.calibrate(obj, img, size, None, None, flags=flags, criteria=criteria)
+            rms, k, d, _r, _t = _cv.fisheye.calibrate(obj, img, size, None, None, flags=flags, criteria=criteria)
             return float(rms), k, d.ravel()
         flags = 0
         if distortion_model == "rational_polynomial":
@@ -510,14 +515,14 @@ def calibrate_stereo(
     rms_l, k_l, d_l = mono(views_l)
     rms_r, k_r, d_r = mono(views_r)
     if fisheye:
-        obj = [o.reshape(-1, 1, 3).astype(np.float64) for o in stereo_obj]
+        obj_f = [o.reshape(-1, 1, 3).astype(np.float64) for o in stereo_obj]
         il = [p.reshape(-1, 1, 2).astype(np.float64) for p in stereo_l]
         ir = [p.reshape(-1, 1, 2).astype(np.float64) for p in stereo_r]
-        result = cv2.fisheye.stereoCalibrate(obj, il, ir, k_l, d_l.reshape(4, 1), k_r, d_r.reshape(4, 1), size,
+        result = _cv.fisheye.stereoCalibrate(obj_f, il, ir, k_l, d_l.reshape(4, 1), k_r, d_r.reshape(4, 1), size,
                                              flags=cv2.fisheye.CALIB_FIX_INTRINSIC, criteria=criteria)
         rms_s, rotation, translation = result[0], result[5], result[6]
     else:
-        result = cv2.stereoCalibrate(stereo_obj, stereo_l, stereo_r, k_l, d_l, k_r, d_r, size,
+        result = _cv.stereoCalibrate(stereo_obj, stereo_l, stereo_r, k_l, d_l, k_r, d_r, size,
                                      flags=cv2.CALIB_FIX_INTRINSIC, criteria=criteria)
         rms_s, rotation, translation = result[0], result[5], result[6]
     cam_l = CameraModel(size[0], size[1], k_l, d_l, distortion_model, "left")

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
 from headrig.fusion.calibration import StereoCalibration, StereoRectification
+
 from headrig.messages import DepthImage, PointCloud
 
 # --------------------------------------------------------------------------- geometry
@@ -421,11 +421,11 @@ class DenseStereo:
         self._matchers: dict[tuple[int, int], cv2.StereoSGBM] = {}
 
     def _matcher(self, width: int, channels: int) -> cv2.StereoSGBM:
-        nd = self.num_disparities or max(32, int(math.ceil(width / 8 / 16)) * 16)
+        nd = self.num_disparities or max(32, math.ceil(width / 8 / 16) * 16)
         key = (nd, channels)
         if key not in self._matchers:
             area = self.block_size * self.block_size
-            self._matchers[key] = cv2.StereoSGBM_create(
+            self._matchers[key] = cv2.StereoSGBM.create(
                 minDisparity=self.min_disparity, numDisparities=nd, blockSize=self.block_size,
                 P1=8 * channels * area, P2=32 * channels * area, mode=self._mode, **self._params)
         return self._matchers[key]

@@ -188,7 +188,7 @@ def from_opencv_yaml(text: str, where: str = "OpenCV calibration") -> StereoCali
         right = CameraModel(int(width), int(height), k2, d2.ravel(), model, name_r)
         rect = None
         if all(p is not None for p in rect_parts):
-            rect = StereoRectification(*rect_parts)  # type: ignore[arg-type]
+            rect = StereoRectification(*rect_parts)
         return StereoCalibration(left, right, rotation, translation.ravel(), rect, t_cam_imu, shift, source=where)
     except CalibrationModelError as exc:
         raise _wrap(exc, where) from exc
@@ -500,10 +500,10 @@ def camera_infos_from_files(paths: Sequence[str | Path]) -> tuple[CameraInfo, Ca
 
 __all__ = [
     "FORMATS",
-    "CameraModel",
-    "StereoCalibration",
     "YAML_MEDIA_TYPE",
     "CalibrationBundle",
+    "CameraModel",
+    "StereoCalibration",
     "camera_info_from_ros_yaml",
     "from_euroc_sensor_yaml",
     "from_kalibr_yaml",

@@ -257,9 +257,9 @@ class StereoDevice(Device):
         backend = "file" if kind == "file" else "v4l2"
         path = url.removeprefix("file://")
         if opts.layout == "side_by_side":
-            cam = OpenCVCamera(path, opts.width * 2, opts.height, opts.fps, opts.pixel_format, opts.exposure, backend,
+            sbs = OpenCVCamera(path, opts.width * 2, opts.height, opts.fps, opts.pixel_format, opts.exposure, backend,
                                opts.realtime, opts.loop)
-            return SideBySideSource(cam, opts.period_ns, opts.swap, size)
+            return SideBySideSource(sbs, opts.period_ns, opts.swap, size)
         left_cam = OpenCVCamera(path, opts.width, opts.height, opts.fps, opts.pixel_format, opts.exposure, backend,
                                 opts.realtime, opts.loop)
         right_cam = OpenCVCamera(opts.right_url.removeprefix("file://"), opts.width, opts.height, opts.fps,

@@ -150,7 +150,7 @@ class OpenCVCamera(Camera):
             raise DeviceOpenError(f"OpenCV cannot open {self.url} with {self.backend}{hint}")
         if self.backend == "v4l2":
             if self.fourcc:
-                cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*self.fourcc))
+                cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*self.fourcc))
             cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
             cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
             cap.set(cv2.CAP_PROP_FPS, self.fps)
@@ -203,7 +203,8 @@ class OpenCVCamera(Camera):
                 host = now_ns()
         else:
             device_ns = round(pos_ms * 1e6)
-        if pos_ms <= 0 or device_ns <= self._last_device_ns:
+        no_time = pos_ms < 0 or (pos_ms == 0 and (self.backend == "v4l2" or self._seq > 0))
+        if no_time or device_ns <= self._last_device_ns:
             # no device time from this backend: fall back to the dequeue time on the same clock
             self.timestamp_fallbacks += 1
             device_ns = max(monotonic_ns() if not self.device_clock_is_unix else host, self._last_device_ns + 1)

@@ -69,7 +69,7 @@ def bench_size(width: int, height: int, repeats: int, features: int, seed: int =
         ideal_l, ideal_r = renderer(int(i * 66_666_667))
         frames.append((cv2.remap(ideal_l, *maps[0], cv2.INTER_LINEAR),
                        cv2.remap(ideal_r, *maps[1], cv2.INTER_LINEAR)))
-    left_r, right_r = stereo.rectify(*frames[0])
+    left_r, _right_r = stereo.rectify(*frames[0])
     pts = cv2.goodFeaturesToTrack(left_r, features, 0.001, max(3, width // 80)).reshape(-1, 2)
     rect_ms, sparse_ms, total_ms, sgbm_ms, valid = [], [], [], [], []
     for i in range(repeats):

@@ -103,7 +103,7 @@ def main(args: argparse.Namespace) -> int:
     from headrig.calibration_io import save_calibration
     from headrig.fusion.calibration import BoardSpec, CalibrationModelError, calibrate_stereo
 
-    pairs, names = collect_pairs(args)
+    pairs, _names = collect_pairs(args)
     try:
         board = BoardSpec(args.board, args.cols, args.rows, args.square_mm / 1000.0, args.marker_mm / 1000.0,
                           args.dictionary)

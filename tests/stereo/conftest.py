@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 
-
 def _shared_stereo() -> Path:
     """``shared/data/stereo`` beside the repository (or beside an ancestor, for a git worktree)."""
     repo = Path(__file__).resolve().parents[2]

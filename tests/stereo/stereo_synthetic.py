@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
-
 from headrig.fusion.calibration import CameraModel, StereoCalibration
+from scipy.spatial.transform import Rotation
 
 
 def reference_calibration(width: int = 640, height: int = 480) -> StereoCalibration:

@@ -10,16 +10,16 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+from headrig.drivers.stereo.device import LEFT_INFO_TOPIC, RIGHT_INFO_TOPIC, STEREO_TOPIC, StereoDevice
+from headrig.drivers.stereo.sources import OpenCVCamera, SideBySideSource
+from headrig.drivers.stereo.twin import PatternRenderer, TwinCamera, register_twin, unregister_twin
+from headrig.fusion.calibration import StereoCalibration
 
 from headrig.bus import Bus
 from headrig.calibration_io import save_calibration
 from headrig.clock import now_ns
 from headrig.config import parse_rig
-from headrig.drivers.stereo.device import LEFT_INFO_TOPIC, RIGHT_INFO_TOPIC, STEREO_TOPIC, StereoDevice
-from headrig.drivers.stereo.sources import OpenCVCamera, SideBySideSource
-from headrig.drivers.stereo.twin import PatternRenderer, TwinCamera, register_twin, unregister_twin
 from headrig.errors import ConfigError, DeviceDisconnectedError, DeviceOpenError
-from headrig.fusion.calibration import StereoCalibration
 from headrig.messages import DIAG_WARN, CameraInfo, StereoFramePair, TransformBatch
 from headrig.registry import device_class
 
@@ -244,7 +244,7 @@ def test_config_errors_name_the_problem(entry: dict[str, Any], message: str) -> 
 
 def test_bad_calibration_file_is_a_config_error(tmp_path: Path) -> None:
     (tmp_path / "broken.yaml").write_text("camera_matrix: [1, 2\n")
-    with pytest.raises(ConfigError, match="broken.yaml"):
+    with pytest.raises(ConfigError, match=r"broken\.yaml"):
         make_device("twin://pattern", {"calibration": str(tmp_path / "broken.yaml")})
 
 
@@ -266,7 +266,7 @@ class ScriptedCapture:
                                             cv2.VideoWriter_fourcc(*"MJPG"))}
         self.api = api
 
-    def isOpened(self) -> bool:  # noqa: N802 (OpenCV's name)
+    def isOpened(self) -> bool:
         return True
 
     def set(self, prop: int, value: float) -> bool:

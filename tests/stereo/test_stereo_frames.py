@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
+from headrig.drivers.stereo.frames import (
+    CameraFrame,
+    DropCounter,
+    FramePairer,
+    pair_capture,
+    split_side_by_side,
+)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from headrig.drivers.stereo.frames import CameraFrame, DropCounter, FramePairer, pair_capture, split_side_by_side
 from headrig.errors import ProtocolError
 
 PERIOD = 66_666_667  # 15 fps
@@ -56,7 +64,7 @@ def test_drop_counter_counts_lost_frames_exactly(seed: int, actual_fps: float, n
     times, slots = stream(600, period, 10**12, period // 20, 0.08, rng)
     counter = DropCounter(round(1e9 / nominal_fps))
     counted = [counter.update(t) for t in times]
-    true = [0] + [b - a - 1 for a, b in zip(slots, slots[1:])]
+    true = [0] + [b - a - 1 for a, b in itertools.pairwise(slots)]
     # until the period estimate has settled (5 intervals) a wrong nominal rate may misjudge a gap
     assert counted[10:] == true[10:]
     assert abs(counter.period_ns - period) < period * 0.02
@@ -128,7 +136,7 @@ def test_pairing_never_pairs_beyond_the_limit_or_twice(seed: int, drop: float, j
     rng = np.random.default_rng(seed)
     left, _ = stream(80, PERIOD, 10**9, int(jitter_ms * 1e6), drop, rng)
     right, _ = stream(80, PERIOD, 10**9 + int(phase * PERIOD), int(jitter_ms * 1e6), drop, rng)
-    pairer, pairs = run_pairer(left, right, PERIOD // 2, rng)
+    _pairer, pairs = run_pairer(left, right, PERIOD // 2, rng)
     assert all(abs(r - lt) <= PERIOD // 2 for lt, r in pairs)
     assert len({lt for lt, _ in pairs}) == len(pairs) == len({r for _, r in pairs})
     # pairs come out in time order
