@@ -1,1 +1,1 @@
-"""headrig command-line interface (subcommands are listed in headrig.registry.COMMANDS)."""
+"""The ``headrig`` command line (subcommands come from :data:`headrig.registry.COMMANDS`)."""
