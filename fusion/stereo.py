@@ -314,13 +314,14 @@ class SparseStereoMatcher:
         num = np.zeros((m, nd), np.float32)
         for c in range(p):
             num += np.matmul(tz[:, None, :, c], strip[:, :, c:c + nd])[:, 0, :]
-        zeros = np.zeros((m, 1), np.float64)
+        # window sums of the strip: column sums, then p shifted adds (cheaper than cumsum at this size)
         col = strip.sum(axis=1, dtype=np.float64)
         col2 = np.einsum("nij,nij->nj", strip, strip, dtype=np.float64)
-        cs = np.concatenate([zeros, np.cumsum(col, axis=1)], axis=1)
-        cq = np.concatenate([zeros, np.cumsum(col2, axis=1)], axis=1)
-        wsum = cs[:, p:] - cs[:, :-p]
-        wsq = cq[:, p:] - cq[:, :-p]
+        wsum = col[:, :nd].copy()
+        wsq = col2[:, :nd].copy()
+        for c in range(1, p):
+            wsum += col[:, c:c + nd]
+            wsq += col2[:, c:c + nd]
         snorm = np.sqrt(np.maximum(wsq - wsum * wsum / (p * p), 0.0))
         with np.errstate(invalid="ignore", divide="ignore"):
             zncc = num / (tnorm[:, None] * snorm)

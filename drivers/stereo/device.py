@@ -69,6 +69,8 @@ class StereoOptions:
     model. ``max_pair_offset_ms``: two cameras pair within this (0 = half a frame period).
     ``camera_info_period_s``: how often camera_info is repeated on the bus (0 = only latched).
     ``realtime``/``loop``: pace image sequences, video files and twins at their frame rate / start over.
+    ``rebase_time``: image sequences keep their files' stamps unless this is set; then the first pair is
+    stamped "now" and the rest keep their spacing (to run a dataset alongside live devices).
     ``drop_probability``, ``jitter_ms``, ``seed``: twin imperfections.
     """
 
@@ -89,6 +91,7 @@ class StereoOptions:
     camera_info_period_s: float = 1.0
     realtime: bool = True
     loop: bool = False
+    rebase_time: bool = False
     drop_probability: float = 0.0
     jitter_ms: float = 0.0
     seed: int = 0
@@ -165,6 +168,7 @@ class StereoDevice(Device):
         self._last_info_ns = 0
         self._infos: tuple[CameraInfo, CameraInfo] | None = None
         self._size_checked = False
+        self._rebase_ns: int | None = None
 
     @classmethod
     def check_config(cls, dev: DeviceConfig, options: StereoOptions, where: str) -> None:
@@ -310,6 +314,10 @@ class StereoDevice(Device):
         # pair time on the host UNIX clock
         if source.device_clock_is_unix:
             stamp = capture.device_time_ns
+            if self.options.rebase_time:
+                if self._rebase_ns is None:
+                    self._rebase_ns = now_ns() - capture.device_time_ns
+                stamp += self._rebase_ns
         else:
             self.clock.add(capture.device_time_ns, capture.host_time_ns)
             # between refits the model can place a fast arrival's capture after it: never allow that

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -10,7 +11,10 @@ import pytest
 
 
 def _shared_stereo() -> Path:
-    """``shared/data/stereo`` beside the repository (or beside an ancestor, for a git worktree)."""
+    """``$HEADRIG_SHARED_DATA/stereo``, else ``shared/data/stereo`` beside the repository (or beside an
+    ancestor folder, for a git worktree)."""
+    if os.environ.get("HEADRIG_SHARED_DATA"):
+        return Path(os.environ["HEADRIG_SHARED_DATA"]) / "stereo"
     repo = Path(__file__).resolve().parents[2]
     for base in repo.parents:
         candidate = base / "shared" / "data" / "stereo"

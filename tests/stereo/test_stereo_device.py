@@ -193,6 +193,13 @@ def test_folder_sequence_with_named_and_numbered_files(tmp_path: Path) -> None:
     pairs = poll_until(dev, sub, 100)[STEREO_TOPIC]
     assert [p.stamp_ns - 5_000_000_000 for p in pairs] == [0, 100_000_000, 300_000_000, 400_000_000, 500_000_000]
     assert [p.dropped_before for p in pairs] == [0, 0, 1, 0, 0]
+    # rebased: the first pair is "now", the spacing is the files'
+    before = now_ns()
+    dev, sub = make_device(str(tmp_path / "numbered"), {"realtime": False, "fps": 10.0, "rebase_time": True})
+    rebased = poll_until(dev, sub, 100)[STEREO_TOPIC]
+    assert before <= rebased[0].stamp_ns <= now_ns()
+    assert np.array_equal(np.diff([p.stamp_ns for p in rebased]), np.diff([p.stamp_ns for p in pairs]))
+    assert rebased[0].device_time_ns == 5_000_000_000
 
 
 def test_side_by_side_video_file(tmp_path: Path) -> None:
