@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from headrig.fusion.calibration import StereoCalibration, StereoRectification
 
+from headrig.fusion.calibration import StereoCalibration, StereoRectification
 from headrig.messages import DepthImage, PointCloud
 
 # --------------------------------------------------------------------------- geometry

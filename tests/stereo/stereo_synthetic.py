@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from headrig.fusion.calibration import CameraModel, StereoCalibration
 from scipy.spatial.transform import Rotation
+
+from headrig.fusion.calibration import CameraModel, StereoCalibration
 
 
 def reference_calibration(width: int = 640, height: int = 480) -> StereoCalibration:
@@ -44,16 +45,30 @@ def board_texture(cols: int, rows: int, px_per_square: int = 48) -> np.ndarray:
 
 
 class CheckerboardRenderer:
-    """Renders a planar checkerboard (inner corner (0,0) at board origin, squares ``square_m``) seen by
-    both cameras of ``calib`` from a board pose in the left camera frame."""
+    """Renders a planar board seen by both cameras of ``calib`` from a board pose in the left camera frame.
+
+    Default: a checkerboard with ``cols`` × ``rows`` inner corners, inner corner (0,0) at the board origin.
+    ``charuco_marker_m`` > 0: an OpenCV ChArUco board of ``cols`` × ``rows`` squares instead, its outer
+    top-left corner at the origin (OpenCV's object-point convention)."""
 
     def __init__(self, calib: StereoCalibration, cols: int = 9, rows: int = 6, square_m: float = 0.03,
-                 supersample: int = 2) -> None:
+                 supersample: int = 2, charuco_marker_m: float = 0.0, dictionary: str = "DICT_4X4_50") -> None:
         self.calib = calib
         self.cols, self.rows, self.square_m = cols, rows, square_m
         self.ss = supersample
         self.px = 48
-        self.texture = board_texture(cols, rows, self.px)
+        if charuco_marker_m > 0:
+            board = cv2.aruco.CharucoBoard((cols, rows), square_m, charuco_marker_m,
+                                           cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)))
+            margin = self.px
+            self.texture = board.generateImage((cols * self.px + 2 * margin, rows * self.px + 2 * margin),
+                                               marginSize=margin)
+            self.origin_px = float(margin)
+            self.extent_m = (cols * square_m, rows * square_m)
+        else:
+            self.texture = board_texture(cols, rows, self.px)
+            self.origin_px = 2.0 * self.px
+            self.extent_m = ((cols - 1) * square_m, (rows - 1) * square_m)
         self._rays = [_undistorted_rays(calib.left, supersample), _undistorted_rays(calib.right, supersample)]
 
     def _render(self, rays: np.ndarray, r_board: np.ndarray, t_board: np.ndarray, cam: CameraModel) -> np.ndarray:
@@ -66,9 +81,9 @@ class CheckerboardRenderer:
             s = rt_t[2] / rt_dir[:, 2]
         xb = s * rt_dir[:, 0] - rt_t[0]
         yb = s * rt_dir[:, 1] - rt_t[1]
-        # texture pixel of board point: corner (0,0) is at (2 squares) from the texture's top-left
-        u = (xb / self.square_m + 2.0) * self.px - 0.5
-        v = (yb / self.square_m + 2.0) * self.px - 0.5
+        # texture pixel of board point (metres from the board origin)
+        u = xb / self.square_m * self.px + self.origin_px - 0.5
+        v = yb / self.square_m * self.px + self.origin_px - 0.5
         u[~(s > 0)] = -1e4
         img = cv2.remap(self.texture, u.reshape(h, w).astype(np.float32), v.reshape(h, w).astype(np.float32),
                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=128)
@@ -85,8 +100,7 @@ class CheckerboardRenderer:
         """Board poses that keep it whole in both views, tilted up to ~35°, 0.45–0.8 m away."""
         rng = np.random.default_rng(seed)
         poses = []
-        board_w = (self.cols - 1) * self.square_m
-        board_h = (self.rows - 1) * self.square_m
+        board_w, board_h = self.extent_m
         corners = np.array([[0, 0, 0], [board_w, 0, 0], [0, board_h, 0], [board_w, board_h, 0]])
         while len(poses) < n:
             rot = Rotation.from_euler("xyz", rng.uniform([-35, -35, -15], [35, 35, 15]), degrees=True).as_matrix()

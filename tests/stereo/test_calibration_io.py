@@ -8,7 +8,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from headrig.fusion.calibration import CameraModel, StereoCalibration
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -26,6 +25,7 @@ from headrig.calibration_io import (
     to_opencv_yaml,
 )
 from headrig.errors import CalibrationError
+from headrig.fusion.calibration import CameraModel, StereoCalibration
 
 
 def make_calibration(seed: int, model: str = "plumb_bob", width: int = 640, height: int = 480) -> StereoCalibration:

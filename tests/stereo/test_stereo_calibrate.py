@@ -8,11 +8,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from headrig.fusion.calibration import BoardSpec, CalibrationModelError, calibrate_stereo
 from stereo_synthetic import CheckerboardRenderer, reference_calibration
 
 from headrig.calibration_io import load_calibration
 from headrig.cli import calibrate
+from headrig.fusion.calibration import BoardSpec, CalibrationModelError, calibrate_stereo
 
 
 @pytest.fixture(scope="module")
@@ -97,3 +97,14 @@ def test_side_by_side_inputs_are_split(board_views: Path, tmp_path: Path) -> Non
     assert calibrate.run(["--side-by-side", str(tmp_path / "sbs_*.png"), "--swap", "--square-mm", "30",
                           "-o", str(out)]) == 0
     assert load_calibration(out).translation_m[0] == pytest.approx(-0.1, rel=0.03)
+
+
+def test_charuco_board_calibrates(tmp_path: Path) -> None:
+    truth = reference_calibration()
+    renderer = CheckerboardRenderer(truth, 7, 5, 0.04, charuco_marker_m=0.03)
+    pairs = [renderer.render(rot, t) for rot, t in renderer.random_poses(8, seed=5)]
+    result = calibrate_stereo(pairs, BoardSpec("charuco", 7, 5, 0.04, 0.03, "DICT_4X4_50"))
+    assert result.pairs_used == 8
+    assert result.rms_stereo_px < 0.5
+    assert result.calibration.left.fx == pytest.approx(truth.left.fx, rel=0.01)
+    assert result.calibration.baseline_m == pytest.approx(truth.baseline_m, rel=0.02)

@@ -10,16 +10,16 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
-from headrig.drivers.stereo.device import LEFT_INFO_TOPIC, RIGHT_INFO_TOPIC, STEREO_TOPIC, StereoDevice
-from headrig.drivers.stereo.sources import OpenCVCamera, SideBySideSource
-from headrig.drivers.stereo.twin import PatternRenderer, TwinCamera, register_twin, unregister_twin
-from headrig.fusion.calibration import StereoCalibration
 
 from headrig.bus import Bus
 from headrig.calibration_io import save_calibration
 from headrig.clock import now_ns
 from headrig.config import parse_rig
+from headrig.drivers.stereo.device import LEFT_INFO_TOPIC, RIGHT_INFO_TOPIC, STEREO_TOPIC, StereoDevice
+from headrig.drivers.stereo.sources import OpenCVCamera, SideBySideSource
+from headrig.drivers.stereo.twin import PatternRenderer, TwinCamera, register_twin, unregister_twin
 from headrig.errors import ConfigError, DeviceDisconnectedError, DeviceOpenError
+from headrig.fusion.calibration import StereoCalibration
 from headrig.messages import DIAG_WARN, CameraInfo, StereoFramePair, TransformBatch
 from headrig.registry import device_class
 

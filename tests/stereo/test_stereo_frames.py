@@ -6,6 +6,9 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from headrig.drivers.stereo.frames import (
     CameraFrame,
     DropCounter,
@@ -13,9 +16,6 @@ from headrig.drivers.stereo.frames import (
     pair_capture,
     split_side_by_side,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
 from headrig.errors import ProtocolError
 
 PERIOD = 66_666_667  # 15 fps

@@ -7,6 +7,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from stereo_synthetic import reference_calibration
+
+from headrig.calibration_io import load_calibration
 from headrig.drivers.stereo.twin import PatternRenderer
 from headrig.fusion.calibration import StereoCalibration
 from headrig.fusion.stereo import (
@@ -18,9 +21,6 @@ from headrig.fusion.stereo import (
     to_grey,
     triangulate,
 )
-from stereo_synthetic import reference_calibration
-
-from headrig.calibration_io import load_calibration
 
 
 def euroc_pairs(root: Path, count: int, step: int = 10) -> list[tuple[int, np.ndarray, np.ndarray]]:
