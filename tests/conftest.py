@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import os
 import subprocess
 import sys
 from contextlib import redirect_stderr, redirect_stdout
@@ -12,7 +11,9 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-SHARED_DATA = Path(os.environ.get("HEADRIG_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+from shared_paths import SHARED_DATA  # noqa: E402
+
 TEST_DATA = REPO / "tests" / "data"
 
 

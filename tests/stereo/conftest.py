@@ -2,28 +2,14 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from shared_paths import SHARED_DATA
 
-
-def _shared_stereo() -> Path:
-    """``$HEADRIG_SHARED_DATA/stereo``, else ``shared/data/stereo`` beside the repository (or beside an
-    ancestor folder, for a git worktree)."""
-    if os.environ.get("HEADRIG_SHARED_DATA"):
-        return Path(os.environ["HEADRIG_SHARED_DATA"]) / "stereo"
-    repo = Path(__file__).resolve().parents[2]
-    for base in repo.parents:
-        candidate = base / "shared" / "data" / "stereo"
-        if candidate.is_dir():
-            return candidate
-    return repo.parent / "shared" / "data" / "stereo"
-
-
-SHARED_STEREO = _shared_stereo()
+SHARED_STEREO = SHARED_DATA / "stereo"
 EUROC = SHARED_STEREO / "euroc_v101_micro"
 MIDDLEBURY = SHARED_STEREO / "middlebury2014_motorcycle_quarter"
 
