@@ -1,0 +1,457 @@
+"""Vectorised ray casting against the simulator's primitives (numpy, no per-ray Python).
+
+The world is made of
+
+* a :class:`Shell`: axis-aligned rooms seen from the inside (the room, and a corridor behind each door),
+  with rectangular holes in the room's walls where the doors are;
+* :class:`Part` s: rigid groups of oriented boxes and finite cylinders (a table, a chair, the door leaf,
+  the hand) each with a pose, so moving a part is one matrix.
+
+Every caster takes ray origins and unit directions of any broadcastable shape ``(..., 3)`` and returns the
+distance ``t`` (``inf`` where nothing is hit), a primitive id, the surface normal and the surface coordinates
+the texturer needs (material id, u, v in mm). Lengths are millimetres in the scene frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+EPS = 1e-6
+#: face order of a box: -x, +x, -y, +y, -z, +z
+BOX_FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
+
+
+def rot_z(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_x(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_axis(axis: np.ndarray, deg: float) -> np.ndarray:
+    """Rotation by ``deg`` about unit ``axis`` (Rodrigues)."""
+    k = np.asarray(axis, dtype=float)
+    k = k / np.linalg.norm(k)
+    a = np.radians(deg)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * (kx @ kx)
+
+
+def frame_from_z(axis: np.ndarray) -> np.ndarray:
+    """A rotation whose third column is ``axis`` (for cylinders)."""
+    z = np.asarray(axis, dtype=float)
+    z = z / np.linalg.norm(z)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
+
+
+# --------------------------------------------------------------------------- primitives
+
+
+@dataclass
+class Box:
+    """An oriented box in its part's frame: ``center``, rotation ``rot`` (columns = box axes), half sizes.
+
+    ``materials`` is one material id per face (``BOX_FACES`` order) or a single id for all faces.
+    """
+
+    center: np.ndarray
+    half: np.ndarray
+    rot: np.ndarray = field(default_factory=lambda: np.eye(3))
+    materials: tuple[int, ...] = (0,)
+    tag: str = ""
+    #: laser/IR reflectivity 0..1 (dark or shiny surfaces return weakly)
+    reflectivity: float = 0.8
+
+    def face_materials(self) -> tuple[int, ...]:
+        return self.materials * 6 if len(self.materials) == 1 else self.materials
+
+
+@dataclass
+class Cylinder:
+    """A finite cylinder with caps: axis = third column of ``rot``, through ``center``."""
+
+    center: np.ndarray
+    radius: float
+    half_height: float
+    rot: np.ndarray = field(default_factory=lambda: np.eye(3))
+    #: side, bottom cap, top cap
+    materials: tuple[int, ...] = (0,)
+    tag: str = ""
+    reflectivity: float = 0.8
+
+    def cap_materials(self) -> tuple[int, int, int]:
+        m = self.materials
+        return (m[0], m[0], m[0]) if len(m) == 1 else (m[0], m[1], m[2])
+
+
+class Part:
+    """A rigid group of primitives with a pose (part frame → scene frame), stacked for vector casting."""
+
+    def __init__(self, name: str, boxes: list[Box], cylinders: list[Cylinder] | None = None) -> None:
+        self.name = name
+        self.boxes = list(boxes)
+        self.cylinders = list(cylinders or [])
+        self._stack()
+        self.set_pose(np.eye(3), np.zeros(3))
+
+    def _stack(self) -> None:
+        b, c = self.boxes, self.cylinders
+        self.box_center = np.array([x.center for x in b], dtype=float).reshape(-1, 3)
+        self.box_half = np.array([x.half for x in b], dtype=float).reshape(-1, 3)
+        self.box_rot = np.array([x.rot for x in b], dtype=float).reshape(-1, 3, 3)
+        self.box_mat = np.array([x.face_materials() for x in b], dtype=np.int32).reshape(-1, 6)
+        self.box_refl = np.array([x.reflectivity for x in b], dtype=float)
+        self.cyl_center = np.array([x.center for x in c], dtype=float).reshape(-1, 3)
+        self.cyl_rot = np.array([x.rot for x in c], dtype=float).reshape(-1, 3, 3)
+        self.cyl_radius = np.array([x.radius for x in c], dtype=float)
+        self.cyl_hh = np.array([x.half_height for x in c], dtype=float)
+        self.cyl_mat = np.array([x.cap_materials() for x in c], dtype=np.int32).reshape(-1, 3)
+        self.cyl_refl = np.array([x.reflectivity for x in c], dtype=float)
+        corners = []
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        for x in b:
+            corners.append(x.center + (signs * x.half) @ x.rot.T)
+        for x in c:
+            half = np.array([x.radius, x.radius, x.half_height])
+            corners.append(x.center + (signs * half) @ x.rot.T)
+        self.local_corners = np.concatenate(corners) if corners else np.zeros((0, 3))
+
+    @property
+    def n_primitives(self) -> int:
+        return len(self.boxes) + len(self.cylinders)
+
+    def set_pose(self, rot: np.ndarray, trans: np.ndarray) -> Part:
+        """Place the part: ``p_scene = rot @ p_part + trans``."""
+        self.rot = np.asarray(rot, dtype=float)
+        self.trans = np.asarray(trans, dtype=float)
+        self.w_box_center = self.box_center @ self.rot.T + self.trans
+        self.w_box_rot = np.einsum("ij,mjk->mik", self.rot, self.box_rot)
+        self.w_cyl_center = self.cyl_center @ self.rot.T + self.trans
+        self.w_cyl_rot = np.einsum("ij,mjk->mik", self.rot, self.cyl_rot)
+        self.corners = self.local_corners @ self.rot.T + self.trans
+        return self
+
+    def copy_posed(self, rot: np.ndarray, trans: np.ndarray) -> Part:
+        """A shallow copy with another pose (primitives shared)."""
+        other = object.__new__(Part)
+        other.__dict__.update(self.__dict__)
+        return other.set_pose(rot, trans)
+
+
+# --------------------------------------------------------------------------- hits
+
+
+@dataclass
+class Hits:
+    """Per-ray result of a cast; arrays have the rays' shape (``normal`` gets a trailing 3)."""
+
+    t: np.ndarray
+    normal: np.ndarray
+    material: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    reflectivity: np.ndarray
+    #: which part (index into the parts list, -1 = shell) each ray hit
+    part: np.ndarray
+
+    @classmethod
+    def empty(cls, shape: tuple[int, ...]) -> Hits:
+        return cls(
+            t=np.full(shape, np.inf), normal=np.zeros((*shape, 3)), material=np.zeros(shape, np.int32),
+            u=np.zeros(shape), v=np.zeros(shape), reflectivity=np.zeros(shape),
+            part=np.full(shape, -2, np.int32),
+        )
+
+    def take(self, mask: np.ndarray, other: Hits, part_id: int | None = None) -> None:
+        """Overwrite rays in ``mask`` with ``other`` (same shape as the masked selection or full)."""
+        self.t[mask] = other.t[mask]
+        self.normal[mask] = other.normal[mask]
+        self.material[mask] = other.material[mask]
+        self.u[mask] = other.u[mask]
+        self.v[mask] = other.v[mask]
+        self.reflectivity[mask] = other.reflectivity[mask]
+        self.part[mask] = other.part[mask] if part_id is None else part_id
+
+
+def _safe_inv(d: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
+
+
+def cast_boxes(
+    origins: np.ndarray, dirs: np.ndarray, center: np.ndarray, half: np.ndarray, rot: np.ndarray,
+    mat: np.ndarray, refl: np.ndarray, want_surface: bool = True,
+) -> tuple[np.ndarray, ...]:
+    """Closest hit of rays ``(N,3)`` with ``M`` boxes. Returns t, normal, material, u, v, reflectivity, idx.
+
+    Rays starting inside a box do not hit it (the camera is never inside an object).
+    """
+    n = dirs.shape[0]
+    if len(center) == 0 or n == 0:
+        inf = np.full(n, np.inf)
+        z = np.zeros(n)
+        return inf, np.zeros((n, 3)), np.zeros(n, np.int32), z, z, z, np.full(n, -1)
+    # ray in each box's frame: (M, N, 3)
+    d_loc = np.einsum("nj,mjk->mnk", dirs, rot)
+    if origins.ndim == 1:
+        o_loc = ((origins - center)[:, None, :] @ rot)[:, 0, :][:, None, :]
+    else:
+        o_loc = np.einsum("mnj,mjk->mnk", origins[None, :, :] - center[:, None, :], rot)
+    inv = _safe_inv(d_loc)
+    h = half[:, None, :]
+    t0 = (-h - o_loc) * inv
+    t1 = (h - o_loc) * inv
+    tmin = np.minimum(t0, t1)
+    tmax = np.maximum(t0, t1)
+    tnear = tmin.max(axis=2)
+    tfar = tmax.min(axis=2)
+    hit = (tnear <= tfar) & (tnear > EPS)
+    t_all = np.where(hit, tnear, np.inf)
+    idx = np.argmin(t_all, axis=0)
+    cols = np.arange(n)
+    t = t_all[idx, cols]
+    if not want_surface:
+        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))
+    axis = np.argmax(tmin[idx, cols], axis=1)
+    dsel = d_loc[idx, cols, axis]
+    sign = np.where(dsel > 0, -1.0, 1.0)
+    n_loc = np.zeros((n, 3))
+    n_loc[cols, axis] = sign
+    normal = np.einsum("nij,nj->ni", rot[idx], n_loc)
+    face = axis * 2 + (sign > 0)
+    material = mat[idx, face]
+    p_loc = o_loc[idx, 0 if o_loc.shape[1] == 1 else cols] + t[:, None] * d_loc[idx, cols]
+    p_loc = np.where(np.isfinite(p_loc), p_loc, 0.0)
+    hsel = half[idx]
+    # surface coordinates in mm from the face's low corner: x faces (y,z), y faces (x,z), z faces (x,y)
+    ua = np.where(axis == 0, 1, 0)
+    va = np.where(axis == 2, 1, 2)
+    u = p_loc[cols, ua] + hsel[cols, ua]
+    v = p_loc[cols, va] + hsel[cols, va]
+    return t, normal, material, u, v, refl[idx], np.where(np.isfinite(t), idx, -1)
+
+
+def cast_cylinders(
+    origins: np.ndarray, dirs: np.ndarray, center: np.ndarray, rot: np.ndarray, radius: np.ndarray,
+    hh: np.ndarray, mat: np.ndarray, refl: np.ndarray, want_surface: bool = True,
+) -> tuple[np.ndarray, ...]:
+    """Closest hit of rays ``(N,3)`` with ``M`` capped cylinders (same returns as :func:`cast_boxes`)."""
+    n = dirs.shape[0]
+    if len(center) == 0 or n == 0:
+        inf = np.full(n, np.inf)
+        z = np.zeros(n)
+        return inf, np.zeros((n, 3)), np.zeros(n, np.int32), z, z, z, np.full(n, -1)
+    d = np.einsum("nj,mjk->mnk", dirs, rot)
+    if origins.ndim == 1:
+        o = ((origins - center)[:, None, :] @ rot)[:, 0, :][:, None, :]
+    else:
+        o = np.einsum("mnj,mjk->mnk", origins[None, :, :] - center[:, None, :], rot)
+    r = radius[:, None]
+    h = hh[:, None]
+    a = d[..., 0] ** 2 + d[..., 1] ** 2
+    b = 2 * (o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1])
+    c = o[..., 0] ** 2 + o[..., 1] ** 2 - r ** 2
+    disc = b * b - 4 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        t_side = (-b - sq) / (2 * np.maximum(a, 1e-12))
+    z_side = o[..., 2] + t_side * d[..., 2]
+    side_ok = (disc > 0) & (a > 1e-12) & (t_side > EPS) & (np.abs(z_side) <= h)
+    t_side = np.where(side_ok, t_side, np.inf)
+    inv_dz = _safe_inv(d[..., 2])
+    t_lo = (-h - o[..., 2]) * inv_dz
+    t_hi = (h - o[..., 2]) * inv_dz
+    # the cap the ray meets first from outside
+    t_cap = np.where(d[..., 2] > 0, t_lo, t_hi)
+    xc = o[..., 0] + t_cap * d[..., 0]
+    yc = o[..., 1] + t_cap * d[..., 1]
+    cap_ok = (t_cap > EPS) & (xc * xc + yc * yc <= r * r)
+    t_cap = np.where(cap_ok, t_cap, np.inf)
+    t_all = np.minimum(t_side, t_cap)
+    idx = np.argmin(t_all, axis=0)
+    cols = np.arange(n)
+    t = t_all[idx, cols]
+    if not want_surface:
+        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))
+    is_side = t_side[idx, cols] <= t_cap[idx, cols]
+    osel = o[idx, 0 if o.shape[1] == 1 else cols]
+    p = osel + np.where(np.isfinite(t), t, 0.0)[:, None] * d[idx, cols]
+    rsel = radius[idx]
+    n_loc = np.where(
+        is_side[:, None],
+        np.column_stack([p[:, 0] / rsel, p[:, 1] / rsel, np.zeros(n)]),
+        np.column_stack([np.zeros(n), np.zeros(n), np.where(d[idx, cols, 2] > 0, -1.0, 1.0)]),
+    )
+    normal = np.einsum("nij,nj->ni", rot[idx], n_loc)
+    angle = np.arctan2(p[:, 1], p[:, 0])
+    u = np.where(is_side, (angle + np.pi) * rsel, p[:, 0] + rsel)
+    v = np.where(is_side, p[:, 2] + hh[idx], p[:, 1] + rsel)
+    which = np.where(is_side, 0, np.where(n_loc[:, 2] < 0, 1, 2))
+    material = mat[idx, which]
+    return t, normal, material, u, v, refl[idx], np.where(np.isfinite(t), idx, -1)
+
+
+def cast_parts(origins: np.ndarray, dirs: np.ndarray, parts: list[Part], part_ids: list[int] | None = None,
+               want_surface: bool = True) -> Hits:
+    """Closest hit over several parts for rays ``(N,3)`` (origins ``(3,)`` or ``(N,3)``)."""
+    n = dirs.shape[0]
+    best = Hits.empty((n,))
+    if not parts:
+        return best
+    ids = part_ids if part_ids is not None else list(range(len(parts)))
+    # stack every part's primitives so one call handles them all
+    bc = np.concatenate([p.w_box_center for p in parts])
+    bh = np.concatenate([p.box_half for p in parts])
+    br = np.concatenate([p.w_box_rot for p in parts])
+    bm = np.concatenate([p.box_mat for p in parts])
+    bref = np.concatenate([p.box_refl for p in parts])
+    bpart = np.concatenate([np.full(len(p.boxes), i) for p, i in zip(parts, ids)]).astype(np.int32)
+    cc = np.concatenate([p.w_cyl_center for p in parts])
+    cr = np.concatenate([p.w_cyl_rot for p in parts])
+    crad = np.concatenate([p.cyl_radius for p in parts])
+    chh = np.concatenate([p.cyl_hh for p in parts])
+    cm = np.concatenate([p.cyl_mat for p in parts])
+    cref = np.concatenate([p.cyl_refl for p in parts])
+    cpart = np.concatenate([np.full(len(p.cylinders), i) for p, i in zip(parts, ids)]).astype(np.int32)
+    tb, nb, mb, ub, vb, rb, ib = cast_boxes(origins, dirs, bc, bh, br, bm, bref, want_surface)
+    tc, nc, mc, uc, vc, rc, ic = cast_cylinders(origins, dirs, cc, cr, crad, chh, cm, cref, want_surface)
+    use_c = tc < tb
+    best.t = np.where(use_c, tc, tb)
+    best.reflectivity = np.where(use_c, rc, rb)
+    part_b = np.where(ib >= 0, bpart[np.maximum(ib, 0)] if len(bpart) else -2, -2)
+    part_c = np.where(ic >= 0, cpart[np.maximum(ic, 0)] if len(cpart) else -2, -2)
+    best.part = np.where(use_c, part_c, part_b).astype(np.int32)
+    if want_surface:
+        best.normal = np.where(use_c[:, None], nc, nb)
+        best.material = np.where(use_c, mc, mb).astype(np.int32)
+        best.u = np.where(use_c, uc, ub)
+        best.v = np.where(use_c, vc, vb)
+    return best
+
+
+# --------------------------------------------------------------------------- rooms seen from inside
+
+
+@dataclass
+class Hole:
+    """A rectangular opening in one of the room's walls: ``axis`` (0 = x wall, 1 = y wall), the wall's
+    coordinate ``plane``, the opening's extent along the wall ``lo..hi`` and height ``z0..z1``, and the
+    index of the corridor seen through it."""
+
+    axis: int
+    plane: float
+    lo: float
+    hi: float
+    z0: float
+    z1: float
+    corridor: int
+
+
+@dataclass
+class Shell:
+    """The room (an inverted AABB ``lo..hi``) with holes, corridors behind them (inverted AABBs too) and
+    one material per face: -x, +x, -y, +y, floor, ceiling (rooms) and per corridor one for walls/floor/
+    ceiling."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    face_materials: tuple[int, ...]
+    holes: list[Hole] = field(default_factory=list)
+    corridor_lo: list[np.ndarray] = field(default_factory=list)
+    corridor_hi: list[np.ndarray] = field(default_factory=list)
+    corridor_materials: list[tuple[int, ...]] = field(default_factory=list)
+    reflectivity: float = 0.85
+
+
+def _exit_box(origins: np.ndarray, dirs: np.ndarray, lo: np.ndarray, hi: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distance at which rays leave an AABB, the exit axis and whether it is the high face."""
+    inv = _safe_inv(dirs)
+    target = np.where(dirs > 0, hi, lo)
+    tt = (target - origins) * inv
+    tt = np.where(np.abs(dirs) < 1e-12, np.inf, tt)
+    axis = np.argmin(tt, axis=-1)
+    t = np.take_along_axis(tt, axis[..., None], axis=-1)[..., 0]
+    high = np.take_along_axis(dirs, axis[..., None], axis=-1)[..., 0] > 0
+    return t, axis, high
+
+
+def _shell_surface(p: np.ndarray, axis: np.ndarray, high: np.ndarray, lo: np.ndarray, mats: tuple[int, ...]
+                   ) -> tuple[np.ndarray, ...]:
+    n = np.zeros(p.shape)
+    flat_axis = axis
+    sign = np.where(high, -1.0, 1.0)
+    np.put_along_axis(n, flat_axis[..., None], sign[..., None], axis=-1)
+    face = axis * 2 + high
+    mats_arr = np.asarray(mats if len(mats) == 6 else (mats * 6)[:6], dtype=np.int32)
+    material = mats_arr[face]
+    # u along the wall, v up; on the floor and ceiling (x, y)
+    u = np.where(axis == 0, p[..., 1] - lo[1], p[..., 0] - lo[0])
+    v = np.where(axis == 2, p[..., 1] - lo[1], p[..., 2] - lo[2])
+    return n, material, u, v
+
+
+def cast_shell(origins: np.ndarray, dirs: np.ndarray, shell: Shell) -> Hits:
+    """Where rays from inside the room leave it, through door openings into the corridors."""
+    shape = dirs.shape[:-1]
+    o = np.broadcast_to(origins, dirs.shape)
+    t, axis, high = _exit_box(o, dirs, shell.lo, shell.hi)
+    p = o + t[..., None] * dirs
+    normal, material, u, v = _shell_surface(p, axis, high, shell.lo, shell.face_materials)
+    hits = Hits(t=t, normal=normal, material=material, u=u, v=v,
+                reflectivity=np.full(shape, shell.reflectivity), part=np.full(shape, -1, np.int32))
+    for hole in shell.holes:
+        along = p[..., 1] if hole.axis == 0 else p[..., 0]
+        at_wall = (axis == hole.axis) & (np.abs(p[..., hole.axis] - hole.plane) < 1.0)
+        inside = at_wall & (along >= hole.lo) & (along <= hole.hi) & (p[..., 2] >= hole.z0) & (
+            p[..., 2] <= hole.z1)
+        if not inside.any():
+            continue
+        lo, hi = shell.corridor_lo[hole.corridor], shell.corridor_hi[hole.corridor]
+        o_in, d_in = o[inside], dirs[inside]
+        tc, ac, hc = _exit_box(o_in, d_in, lo, hi)
+        pc = o_in + tc[:, None] * d_in
+        nc, mc, uc, vc = _shell_surface(pc, ac, hc, lo, shell.corridor_materials[hole.corridor])
+        hits.t[inside] = tc
+        hits.normal[inside] = nc
+        hits.material[inside] = mc
+        hits.u[inside] = uc
+        hits.v[inside] = vc
+        hits.part[inside] = -3 - hole.corridor
+    return hits
+
+
+def cast_world(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: list[Part],
+               want_surface: bool = True) -> Hits:
+    """Closest hit of rays ``(N,3)`` with the shell and every part."""
+    hits = cast_shell(origins, dirs, shell)
+    if parts:
+        ph = cast_parts(origins, dirs, parts, want_surface=want_surface)
+        closer = ph.t < hits.t
+        if closer.any():
+            hits.t = np.where(closer, ph.t, hits.t)
+            hits.reflectivity = np.where(closer, ph.reflectivity, hits.reflectivity)
+            hits.part = np.where(closer, ph.part, hits.part)
+            if want_surface:
+                hits.normal = np.where(closer[:, None], ph.normal, hits.normal)
+                hits.material = np.where(closer, ph.material, hits.material)
+                hits.u = np.where(closer, ph.u, hits.u)
+                hits.v = np.where(closer, ph.v, hits.v)
+    return hits
