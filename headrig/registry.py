@@ -3,7 +3,8 @@ benchmarks and modelers.
 
 Entries are ``"module:attribute"`` strings imported on first use, so ``headrig --help`` does not pay for
 OpenCV. Third-party packages add entries through entry points in the groups ``headrig.devices``,
-``headrig.commands``, ``headrig.decoders``, ``headrig.benches`` and ``headrig.modelers``.
+``headrig.commands``, ``headrig.decoders``, ``headrig.benches``, ``headrig.modelers`` and
+``headrig.replay_stages``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "salvage": "headrig.cli.salvage",
     "bench": "headrig.cli.bench",
     "decode": "headrig.cli.decode",
+    "batch": "headrig.cli.batch",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
@@ -43,12 +45,23 @@ BENCHES: dict[str, str] = {
 #: mode name -> Modeler class (see headrig.modeling)
 MODELERS: dict[str, str] = {}
 
+#: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
+#: order: name -> module with ``add_arguments(parser)`` and ``create(args) -> Stage | None`` (None = not
+#: asked for). A stage is what headrig.pipeline.Pipeline runs (``handle(envelope, emit)``, ``close(emit)``).
+REPLAY_STAGES: dict[str, str] = {}
+
+#: stages the daemon (`headrig run`) runs live on the bus: name -> callable(rig: RigConfig) returning
+#: None (not configured) or (stage, input message types); each runs as a headrig.pipeline.BusStage.
+LIVE_STAGES: dict[str, str] = {}
+
 _GROUPS = {
     "headrig.devices": DEVICE_KINDS,
     "headrig.commands": COMMANDS,
     "headrig.decoders": DECODERS,
     "headrig.benches": BENCHES,
     "headrig.modelers": MODELERS,
+    "headrig.replay_stages": REPLAY_STAGES,
+    "headrig.live_stages": LIVE_STAGES,
 }
 _plugins_loaded = False
 
@@ -92,7 +105,10 @@ def validate_device_options(dev: DeviceConfig, where: str) -> Any:
     """Check a device entry's ``options`` against its kind's ``Options`` dataclass; return the options."""
     from headrig.config import dataclass_from_table
 
-    cls = device_class(dev.kind)
+    try:
+        cls = device_class(dev.kind)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
     options_cls = getattr(cls, "Options", None)
     if options_cls is None:
         if dev.options:
