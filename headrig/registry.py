@@ -32,6 +32,8 @@ COMMANDS: dict[str, str] = {
     "bench": "headrig.cli.bench",
     "decode": "headrig.cli.decode",
     "batch": "headrig.cli.batch",
+    "simulate": "headrig.sim.cli_simulate",
+    "demo": "headrig.sim.cli_demo",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
@@ -40,6 +42,7 @@ DECODERS: dict[str, str] = {}
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "sim": "headrig.sim.bench:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)

@@ -36,7 +36,7 @@ from headrig.sim.scene import Scene, wall_frame, wall_point
 from headrig.sim.trajectory import MotionScript, Trajectory, aim, min_jerk
 from headrig.sim.world import HandPose, World, WorldState, hand_rotation
 
-MODES = ("room", "door", "table", "chair", "furniture", "box", "cylinder", "articulated", "walk", "all")
+from headrig.sim import MODES
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from headrig.sim.geometry import Part, cast_parts, cast_shell
+from headrig.sim.geometry import Part, PrimitiveSet, box_pairs, cast_shell_soa, cylinder_pairs
 from headrig.sim.rig import Mount, right_camera_mount, rpy_matrix
 from headrig.sim.scene import CameraModel, DepthModel
 from headrig.sim.textures import MaterialLibrary
@@ -31,10 +31,12 @@ RESOLUTIONS = {"qvga": (320, 240), "vga": (640, 480)}
 FPS = {"qvga": 30.0, "vga": 15.0}
 NEAR_MM = 30.0
 
-#: light from above (ceiling lights), slightly tilted, plus a fill from a window side; both unit vectors
-_LIGHTS = (np.array([0.25, 0.35, -0.9]), np.array([-0.6, 0.2, -0.3]))
-_LIGHT_WEIGHTS = (0.55, 0.18)
-_AMBIENT = 0.42
+#: light from above (ceiling lights), slightly tilted, plus a fill from a window side (columns: direction
+#: towards each light) and their weights
+_LIGHT_MATRIX = np.column_stack([-v / np.linalg.norm(v) for v in (np.array([0.25, 0.35, -0.9]),
+                                                                   np.array([-0.6, 0.2, -0.3]))]).astype(np.float32)
+_LIGHT_W = np.array([0.55, 0.18], np.float32)
+_AMBIENT = np.float32(0.42)
 
 
 @dataclass
@@ -58,148 +60,222 @@ def intrinsics_for(width: int, height: int, hfov_deg: float, dist: tuple[float, 
 
 
 class RayCamera:
-    """Per-pixel ray directions (camera optical frame, unit length) and projection of bounding boxes."""
+    """Renders on an undistorted pinhole canvas (same focal length, large enough to cover the real lens'
+    field of view), where every primitive's silhouette is the convex hull of its projected corners; the
+    image is then warped through the lens distortion with ``cv2.remap``."""
 
     def __init__(self, intr: Intrinsics) -> None:
         self.intr = intr
         w, h = intr.width, intr.height
-        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-        pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
-        norm = cv2.undistortPoints(pts, intr.k, intr.dist).reshape(h, w, 2)
-        self.xn = norm[..., 0]
-        self.yn = norm[..., 1]
-        d = np.dstack([self.xn, self.yn, np.ones((h, w))])
-        self.z_per_t = 1.0 / np.linalg.norm(d, axis=2)
-        self.dirs = (d * self.z_per_t[..., None]).astype(np.float64)
-        # normalised-plane extent of the image (for culling), with a margin
-        self.xn_lo, self.xn_hi = float(self.xn.min()), float(self.xn.max())
-        self.yn_lo, self.yn_hi = float(self.yn.min()), float(self.yn.max())
-        # angle one pixel subtends, per pixel (for texture mip levels)
-        self.pixel_angle = (self.z_per_t ** 2) / intr.fx
+        f = intr.fx
+        self.has_distortion = bool(np.any(np.abs(intr.dist) > 0))
+        if self.has_distortion:
+            u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+            pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+            norm = cv2.undistortPoints(pts, intr.k, intr.dist).reshape(h, w, 2)
+            xn_lo, xn_hi = float(norm[..., 0].min()), float(norm[..., 0].max())
+            yn_lo, yn_hi = float(norm[..., 1].min()), float(norm[..., 1].max())
+        else:
+            norm = None
+            xn_lo, xn_hi = -intr.k[0, 2] / f, (w - 1 - intr.k[0, 2]) / f
+            yn_lo, yn_hi = -intr.k[1, 2] / f, (h - 1 - intr.k[1, 2]) / f
+        # canvas pixel (i, j) looks along normalised (xn_lo + j/f, yn_lo + i/f)
+        self.cw = int(math.ceil((xn_hi - xn_lo) * f)) + 3
+        self.ch = int(math.ceil((yn_hi - yn_lo) * f)) + 3
+        self.cx0 = -xn_lo * f + 1.0
+        self.cy0 = -yn_lo * f + 1.0
+        xs = (np.arange(self.cw) - self.cx0) / f
+        ys = (np.arange(self.ch) - self.cy0) / f
+        xg, yg = np.meshgrid(xs, ys)
+        d = np.dstack([xg, yg, np.ones_like(xg)])
+        self.z_per_t = (1.0 / np.linalg.norm(d, axis=2)).astype(np.float32)
+        self.dirs = (d * self.z_per_t[..., None]).astype(np.float32)
+        #: the same rays laid out (3, N) for the fast shell caster
+        self.dirs_t = np.ascontiguousarray(self.dirs.reshape(-1, 3).T)
+        self.pixel_angle = (self.z_per_t ** 2 / f).astype(np.float32)
+        if norm is not None:
+            self.map_x = (norm[..., 0] * f + self.cx0).astype(np.float32)
+            self.map_y = (norm[..., 1] * f + self.cy0).astype(np.float32)
+        else:
+            self.map_x = (np.arange(w)[None, :] - intr.k[0, 2] + self.cx0 + np.zeros((h, 1))).astype(np.float32)
+            self.map_y = (np.arange(h)[:, None] - intr.k[1, 2] + self.cy0 + np.zeros((1, w))).astype(np.float32)
+        self._mask = np.zeros((self.ch, self.cw), np.uint8)
+        if norm is None:
+            u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+            norm = np.dstack([(u - intr.k[0, 2]) / f, (v - intr.k[1, 2]) / f])
+        di = np.dstack([norm[..., 0], norm[..., 1], np.ones((h, w))])
+        #: unit ray of every pixel of the real image (camera frame)
+        self.image_dirs = (di / np.linalg.norm(di, axis=2, keepdims=True)).astype(np.float32)
 
-    def block(self, corners_cam: np.ndarray) -> tuple[int, int, int, int] | None:
-        """Pixel rectangle (x0, x1, y0, y1) covering a convex point set given in the camera frame."""
+    def to_image(self, canvas: np.ndarray, nearest: bool = False) -> np.ndarray:
+        """Warp a canvas-sized array onto the real (distorted) image grid."""
+        interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+        return cv2.remap(canvas, self.map_x, self.map_y, interp, borderMode=cv2.BORDER_REPLICATE)
+
+    def project_hulls(self, corners_cam: np.ndarray) -> np.ndarray | None:
+        """Canvas pixel coordinates of a convex point set (clipped at the near plane), or None if behind."""
         z = corners_cam[:, 2]
-        if np.all(z <= NEAR_MM):
+        front = z > NEAR_MM
+        if not front.any():
             return None
-        if np.any(z <= NEAR_MM):
-            # clip the hull against the near plane: the crossing points of every pair of corners
-            front = corners_cam[z > NEAR_MM]
-            back = corners_cam[z <= NEAR_MM]
-            a = front[:, None, :]
-            b = back[None, :, :]
+        if not front.all():
+            a = corners_cam[front][:, None, :]
+            b = corners_cam[~front][None, :, :]
             s = (a[..., 2] - NEAR_MM) / (a[..., 2] - b[..., 2])
-            cross = a + s[..., None] * (b - a)
-            pts = np.concatenate([front, cross.reshape(-1, 3)])
+            pts = np.concatenate([corners_cam[front], (a + s[..., None] * (b - a)).reshape(-1, 3)])
         else:
             pts = corners_cam
-        xn = pts[:, 0] / pts[:, 2]
-        yn = pts[:, 1] / pts[:, 2]
-        x0, x1 = max(xn.min(), self.xn_lo - 0.05), min(xn.max(), self.xn_hi + 0.05)
-        y0, y1 = max(yn.min(), self.yn_lo - 0.05), min(yn.max(), self.yn_hi + 0.05)
-        if x0 >= x1 or y0 >= y1:
-            return None
-        # the rectangle's outline through the lens distortion
-        ts = np.linspace(0.0, 1.0, 7)
-        xs = np.concatenate([x0 + (x1 - x0) * ts, np.full(7, x1), x1 - (x1 - x0) * ts, np.full(7, x0)])
-        ys = np.concatenate([np.full(7, y0), y0 + (y1 - y0) * ts, np.full(7, y1), y1 - (y1 - y0) * ts])
-        if x0 < 0 < x1:
-            xs = np.append(xs, [0.0, 0.0])
-            ys = np.append(ys, [y0, y1])
-        if y0 < 0 < y1:
-            xs = np.append(xs, [x0, x1])
-            ys = np.append(ys, [0.0, 0.0])
-        obj = np.column_stack([xs, ys, np.ones_like(xs)])
-        px, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), self.intr.k, self.intr.dist)
-        px = px.reshape(-1, 2)
-        w, h = self.intr.width, self.intr.height
-        bx0 = max(int(math.floor(px[:, 0].min())) - 2, 0)
-        bx1 = min(int(math.ceil(px[:, 0].max())) + 3, w)
-        by0 = max(int(math.floor(px[:, 1].min())) - 2, 0)
-        by1 = min(int(math.ceil(px[:, 1].max())) + 3, h)
-        if bx0 >= bx1 or by0 >= by1:
-            return None
-        return bx0, bx1, by0, by1
+        f = self.intr.fx
+        return np.column_stack([pts[:, 0] / pts[:, 2] * f + self.cx0, pts[:, 1] / pts[:, 2] * f + self.cy0])
 
 
 @dataclass
 class Render:
-    """One rendered view: linear RGB radiance (H×W×3 float32), z-depth (mm, inf = nothing), part ids,
-    normals and the ray distance."""
+    """One rendered view on the real image grid: linear RGB radiance (H×W×3 float32), z-depth (mm, inf =
+    nothing), part ids (-1 room, <= -3 corridors, >= 0 index into the parts list) and world normals."""
 
     radiance: np.ndarray | None
     depth_mm: np.ndarray
     part: np.ndarray
     normal: np.ndarray
-    t_mm: np.ndarray
+
+
+def _silhouettes(cam: RayCamera, corners_world: np.ndarray, rot_cw: np.ndarray, pos_wc: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Canvas pixel indices covered by each primitive's silhouette: (flat pixel index, primitive) pairs."""
+    n = len(corners_world)
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    cam_pts = (corners_world - pos_wc) @ rot_cw.T  # (M, 8, 3)
+    z = cam_pts[..., 2]
+    f = cam.intr.fx
+    all_front = (z > NEAR_MM).all(axis=1)
+    zz = np.where(z > NEAR_MM, z, 1.0)
+    px = cam_pts[..., 0] / zz * f + cam.cx0
+    py = cam_pts[..., 1] / zz * f + cam.cy0
+    pix_out, prim_out = [], []
+    for k in np.nonzero((z > NEAR_MM).any(axis=1))[0]:
+        if all_front[k]:
+            pts = np.column_stack([px[k], py[k]])
+        else:
+            pts = cam.project_hulls(cam_pts[k])
+            if pts is None:
+                continue
+        lo = pts.min(axis=0)
+        hi = pts.max(axis=0)
+        x0, y0 = max(int(lo[0]) - 1, 0), max(int(lo[1]) - 1, 0)
+        x1, y1 = min(int(hi[0]) + 2, cam.cw), min(int(hi[1]) + 2, cam.ch)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        region = cam._mask[y0:y1, x0:x1]
+        region[:] = 0
+        rel = np.clip(pts - (x0, y0), -8 * cam.cw, 8 * cam.cw)
+        hull = cv2.convexHull(np.round(rel * 4).astype(np.int32))
+        cv2.fillConvexPoly(region, hull, 1, lineType=cv2.LINE_8, shift=2)
+        # one pixel of margin so no ray on the silhouette's edge is missed
+        cv2.polylines(region, [hull], True, 1, 1, cv2.LINE_8, shift=2)
+        ys, xs = np.nonzero(region)
+        if len(ys):
+            pix_out.append((ys + y0) * cam.cw + (xs + x0))
+            prim_out.append(np.full(len(ys), k))
+    if not pix_out:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(pix_out), np.concatenate(prim_out)
 
 
 def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: World, parts: list[Part],
-                shade: bool = True) -> Render:
-    """Ray-cast one camera (pose: ``p_scene = rot_wc @ p_cam + pos_wc``)."""
-    h, w = cam.intr.height, cam.intr.width
-    dirs = cam.dirs.reshape(-1, 3) @ rot_wc.T
-    hits = cast_shell(pos_wc, dirs, world.shell)
-    t = hits.t.reshape(h, w)
-    normal = hits.normal.reshape(h, w, 3)
-    material = hits.material.reshape(h, w)
-    u = hits.u.reshape(h, w)
-    v = hits.v.reshape(h, w)
-    part_id = hits.part.reshape(h, w)
-    dirs_img = dirs.reshape(h, w, 3)
+                shade: bool = True, geometry: bool = False) -> Render:
+    """Ray-cast one camera (pose: ``p_scene = rot_wc @ p_cam + pos_wc``).
+
+    ``shade``: compute the radiance image; ``geometry``: also warp part ids and normals onto the image grid
+    (the depth is always returned).
+    """
+    dirs_t = rot_wc.astype(np.float32) @ cam.dirs_t  # (3, N)
+    hits = cast_shell_soa(pos_wc, dirs_t, world.shell)
+    t, normal, material, u, v, part_id = hits.t, hits.normal, hits.material, hits.u, hits.v, hits.part
     rot_cw = rot_wc.T
-    for pid, part in enumerate(parts):
-        if part.n_primitives == 0:
-            continue
-        corners_cam = (part.corners - pos_wc) @ rot_cw.T
-        blk = cam.block(corners_cam)
-        if blk is None:
-            continue
-        x0, x1, y0, y1 = blk
-        sub = dirs_img[y0:y1, x0:x1].reshape(-1, 3)
-        ph = cast_parts(pos_wc, sub, [part], [pid])
-        tb = t[y0:y1, x0:x1]
-        closer = (ph.t.reshape(tb.shape) < tb)
-        if not closer.any():
-            continue
-        cl = closer.ravel()
-        tb[closer] = ph.t[cl]
-        part_id[y0:y1, x0:x1][closer] = pid
-        normal[y0:y1, x0:x1][closer] = ph.normal[cl]
-        if shade:
-            material[y0:y1, x0:x1][closer] = ph.material[cl]
-            u[y0:y1, x0:x1][closer] = ph.u[cl]
-            v[y0:y1, x0:x1][closer] = ph.v[cl]
-    depth = t * cam.z_per_t
-    radiance = shade_pixels(world.lib, t, normal, material, u, v, dirs_img, cam.pixel_angle) if shade else None
-    return Render(radiance, depth, part_id, normal, t)
+    prims = PrimitiveSet(parts)
+    o = np.asarray(pos_wc, dtype=np.float64)
+    bpix, bk = _silhouettes(cam, prims.b_corners, rot_cw, pos_wc)
+    cpix, ck = _silhouettes(cam, prims.c_corners, rot_cw, pos_wc)
+    tb = tc = None
+    if len(bpix):
+        d = dirs_t[:, bpix].T.astype(np.float64)
+        tb, axis, sign, p_loc = box_pairs(o, d, prims.b_center[bk], prims.b_rot[bk], prims.b_half[bk])
+        np.minimum.at(t, bpix, tb)
+    if len(cpix):
+        dc = dirs_t[:, cpix].T.astype(np.float64)
+        tc, side, pc = cylinder_pairs(o, dc, prims.c_center[ck], prims.c_rot[ck], prims.c_radius[ck],
+                                      prims.c_hh[ck])
+        np.minimum.at(t, cpix, tc)
+    if tb is not None:
+        win = np.nonzero(np.isfinite(tb) & (tb == t[bpix]))[0]
+        if len(win):
+            sel, k, ax, sg, pl = bpix[win], bk[win], axis[win], sign[win], p_loc[win]
+            rows = np.arange(len(win))
+            rot = prims.b_rot[k]
+            normal[sel] = rot[rows, :, ax] * sg[:, None]
+            material[sel] = prims.b_mat[k, ax * 2 + (sg > 0)]
+            half = prims.b_half[k]
+            ua = np.where(ax == 0, 1, 0)
+            va = np.where(ax == 2, 1, 2)
+            u[sel] = pl[rows, ua] + half[rows, ua]
+            v[sel] = pl[rows, va] + half[rows, va]
+            part_id[sel] = prims.b_part[k]
+    if tc is not None:
+        win = np.nonzero(np.isfinite(tc) & (tc == t[cpix]))[0]
+        if len(win):
+            sel, k, sd, p = cpix[win], ck[win], side[win], pc[win]
+            rad = prims.c_radius[k]
+            n_loc = np.where(sd[:, None], np.column_stack([p[:, 0] / rad, p[:, 1] / rad, np.zeros(len(win))]),
+                             np.column_stack([np.zeros(len(win)), np.zeros(len(win)), np.sign(p[:, 2])]))
+            normal[sel] = np.einsum("pij,pj->pi", prims.c_rot[k], n_loc)
+            which = np.where(sd, 0, np.where(p[:, 2] < 0, 1, 2))
+            material[sel] = prims.c_mat[k, which]
+            ang = np.arctan2(p[:, 1], p[:, 0])
+            u[sel] = np.where(sd, (ang + np.pi) * rad, p[:, 0] + rad)
+            v[sel] = np.where(sd, p[:, 2] + prims.c_hh[k], p[:, 1] + rad)
+            part_id[sel] = prims.c_part[k]
+    ch, cw = cam.ch, cam.cw
+    radiance = None
+    if shade:
+        rad_c = shade_pixels(world.lib, t, normal, material, u, v, dirs_t.T, cam.pixel_angle.ravel()).reshape(ch, cw, 3)
+        radiance = cam.to_image(rad_c)
+    depth_c = np.minimum(t.reshape(ch, cw), 1e9).astype(np.float32) * cam.z_per_t
+    depth = cam.to_image(depth_c, nearest=True)
+    depth[depth >= 1e8] = np.inf
+    if geometry:
+        part_img = cam.to_image(part_id.reshape(ch, cw).astype(np.float32), nearest=True).astype(np.int32)
+        normal_img = cam.to_image(normal.reshape(ch, cw, 3).astype(np.float32), nearest=True)
+    else:
+        part_img = np.zeros((0, 0), np.int32)
+        normal_img = np.zeros((0, 0, 3), np.float32)
+    return Render(radiance, depth, part_img, normal_img)
 
 
 def shade_pixels(lib: MaterialLibrary, t: np.ndarray, normal: np.ndarray, material: np.ndarray, u: np.ndarray,
                  v: np.ndarray, dirs: np.ndarray, pixel_angle: np.ndarray) -> np.ndarray:
-    h, w = t.shape
+    """Linear radiance (N×3) of hit points: albedo × (ambient + Lambert) + highlight."""
     finite = np.isfinite(t)
-    tt = np.where(finite, t, 1e5)
-    cos_view = np.abs(np.einsum("hwc,hwc->hw", normal, dirs))
+    tt = np.where(finite, t, 1e5).astype(np.float32)
+    normal = normal.astype(np.float32)
+    cos_view = np.abs(np.einsum("nc,nc->n", normal, dirs))
     footprint = tt * pixel_angle / np.maximum(cos_view, 0.15)
-    albedo = lib.sample(material.ravel(), u.ravel(), v.ravel(), footprint.ravel()).reshape(h, w, 3)
-    light = np.full((h, w), _AMBIENT, np.float32)
-    for lvec, weight in zip(_LIGHTS, _LIGHT_WEIGHTS):
-        lv = lvec / np.linalg.norm(lvec)
-        light += weight * np.clip(-(normal @ lv), 0.0, None).astype(np.float32)
+    albedo = lib.sample(material, u.astype(np.float32), v.astype(np.float32), footprint)
+    light = normal @ _LIGHT_MATRIX
+    np.maximum(light, 0.0, out=light)
+    shading = _AMBIENT + light @ _LIGHT_W
+    out = albedo * shading[:, None]
     spec = lib.specular[material]
-    if spec.any():
-        # Blinn-Phong highlight of the main light
-        lv = _LIGHTS[0] / np.linalg.norm(_LIGHTS[0])
-        half = -lv[None, None, :] - dirs
-        half /= np.linalg.norm(half, axis=2, keepdims=True) + 1e-9
-        nh = np.clip(np.einsum("hwc,hwc->hw", normal, half), 0.0, 1.0)
-        light_spec = (spec * nh ** 40 * 0.8).astype(np.float32)
-    else:
-        light_spec = np.zeros((h, w), np.float32)
-    out = albedo * light[..., None] + light_spec[..., None]
+    shiny = np.nonzero(spec > 0)[0]
+    if len(shiny):
+        lv = _LIGHT_MATRIX[:, 0]
+        half = lv[None, :] - dirs[shiny]
+        half /= np.linalg.norm(half, axis=1, keepdims=True) + 1e-9
+        nh = np.clip(np.einsum("nc,nc->n", normal[shiny], half), 0.0, 1.0)
+        out[shiny] += (spec[shiny] * nh ** 40 * 0.8)[:, None]
     out[~finite] = 0.0
-    return out.astype(np.float32)
+    return out
 
 
 # --------------------------------------------------------------------------- colour sensor
@@ -391,11 +467,11 @@ class DepthRenderer:
         rot, pos = self.pose(t_s)
         p = self.trajectory.evaluate(t_s)
         parts = self.world.parts(self.state_at(t_s), p.rot[0], p.pos_mm[0])
-        view = render_view(self.camera, rot, pos, self.world, parts, shade=False)
+        view = render_view(self.camera, rot, pos, self.world, parts, shade=False, geometry=True)
         z = view.depth_mm
         self.last_true_mm = z
         self.last_part = view.part
-        return self.sense(z, view.normal, self.camera.dirs @ rot.T)
+        return self.sense(z, view.normal, self.camera.image_dirs @ rot.T.astype(np.float32))
 
     def sense(self, z: np.ndarray, normal_world: np.ndarray, dirs_world: np.ndarray) -> np.ndarray:
         m = self.model

@@ -455,3 +455,136 @@ def cast_world(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: list[
                 hits.u = np.where(closer, ph.u, hits.u)
                 hits.v = np.where(closer, ph.v, hits.v)
     return hits
+
+
+# --------------------------------------------------------------------------- fast path for cameras
+
+#: unit normal (pointing into the room) of each shell face, indexed by ``axis * 2 + high``
+SHELL_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
+
+
+def _exit_soa(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exit distance and face (axis*2+high) of rays ``d`` (3, N) from one origin inside an AABB."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(d[0] > 0, hi[0] - o[0], lo[0] - o[0]) / d[0]
+        ty = np.where(d[1] > 0, hi[1] - o[1], lo[1] - o[1]) / d[1]
+        tz = np.where(d[2] > 0, hi[2] - o[2], lo[2] - o[2]) / d[2]
+    tx[~np.isfinite(tx) | (tx < 0)] = np.inf
+    ty[~np.isfinite(ty) | (ty < 0)] = np.inf
+    tz[~np.isfinite(tz) | (tz < 0)] = np.inf
+    t = np.minimum(np.minimum(tx, ty), tz)
+    face = np.where(t == tx, np.where(d[0] > 0, 1, 0), np.where(t == ty, np.where(d[1] > 0, 3, 2),
+                                                                 np.where(d[2] > 0, 5, 4)))
+    return t, face.astype(np.int32)
+
+
+def cast_shell_soa(o: np.ndarray, d: np.ndarray, shell: Shell) -> Hits:
+    """:func:`cast_shell` for one origin and directions laid out as (3, N) — the camera fast path."""
+    o = np.asarray(o, dtype=np.float64)
+    t, face = _exit_soa(o, d, shell.lo, shell.hi)
+    px = o[0] + t * d[0]
+    py = o[1] + t * d[1]
+    pz = o[2] + t * d[2]
+    mats = np.asarray(shell.face_materials, np.int32)
+    material = mats[face]
+    part = np.full(t.shape, -1, np.int32)
+    axis = face // 2
+    u = np.where(axis == 0, py - shell.lo[1], px - shell.lo[0])
+    v = np.where(axis == 2, py - shell.lo[1], pz - shell.lo[2])
+    for hole in shell.holes:
+        along = py if hole.axis == 0 else px
+        inside = (axis == hole.axis) & (along >= hole.lo) & (along <= hole.hi) & (pz >= hole.z0) & (pz <= hole.z1)
+        idx = np.nonzero(inside)[0]
+        if len(idx) == 0:
+            continue
+        lo, hi = shell.corridor_lo[hole.corridor], shell.corridor_hi[hole.corridor]
+        ds = d[:, idx]
+        tc, fc = _exit_soa(o, ds, lo, hi)
+        t[idx] = tc
+        face[idx] = fc
+        cm = np.asarray(shell.corridor_materials[hole.corridor], np.int32)
+        material[idx] = cm[fc]
+        qx, qy, qz = o[0] + tc * ds[0], o[1] + tc * ds[1], o[2] + tc * ds[2]
+        ac = fc // 2
+        u[idx] = np.where(ac == 0, qy - lo[1], qx - lo[0])
+        v[idx] = np.where(ac == 2, qy - lo[1], qz - lo[2])
+        part[idx] = -3 - hole.corridor
+    return Hits(t=t, normal=SHELL_NORMALS[face], material=material, u=u, v=v,
+                reflectivity=np.full(t.shape, shell.reflectivity, np.float32), part=part)
+
+
+def box_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ray/box pairs: ray ``p`` (direction ``d[p]``, origin ``o``) against its own box ``p``.
+
+    Returns t (inf = miss), the entry axis, the entry sign and the local hit point (P, 3).
+    """
+    d_loc = np.einsum("pi,pij->pj", d, rot)
+    o_loc = np.einsum("pi,pij->pj", o[None, :] - center, rot)
+    inv = _safe_inv(d_loc)
+    t0 = (-half - o_loc) * inv
+    t1 = (half - o_loc) * inv
+    tmin = np.minimum(t0, t1)
+    tnear = tmin.max(axis=1)
+    tfar = np.maximum(t0, t1).min(axis=1)
+    hit = (tnear <= tfar) & (tnear > EPS)
+    t = np.where(hit, tnear, np.inf)
+    axis = np.argmax(tmin, axis=1)
+    rows = np.arange(len(t))
+    sign = np.where(d_loc[rows, axis] > 0, -1.0, 1.0)
+    p_loc = o_loc + np.where(hit, tnear, 0.0)[:, None] * d_loc
+    return t, axis, sign, p_loc
+
+
+def cylinder_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, radius: np.ndarray,
+                   hh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ray/cylinder pairs (see :func:`box_pairs`): t, whether the side was hit, local hit point."""
+    dl = np.einsum("pi,pij->pj", d, rot)
+    ol = np.einsum("pi,pij->pj", o[None, :] - center, rot)
+    a = dl[:, 0] ** 2 + dl[:, 1] ** 2
+    b = 2 * (ol[:, 0] * dl[:, 0] + ol[:, 1] * dl[:, 1])
+    c = ol[:, 0] ** 2 + ol[:, 1] ** 2 - radius ** 2
+    disc = b * b - 4 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_side = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2 * np.maximum(a, 1e-12))
+    z_side = ol[:, 2] + t_side * dl[:, 2]
+    t_side = np.where((disc > 0) & (a > 1e-12) & (t_side > EPS) & (np.abs(z_side) <= hh), t_side, np.inf)
+    inv = _safe_inv(dl[:, 2])
+    t_cap = np.where(dl[:, 2] > 0, (-hh - ol[:, 2]) * inv, (hh - ol[:, 2]) * inv)
+    xc = ol[:, 0] + t_cap * dl[:, 0]
+    yc = ol[:, 1] + t_cap * dl[:, 1]
+    t_cap = np.where((t_cap > EPS) & (xc * xc + yc * yc <= radius * radius), t_cap, np.inf)
+    side = t_side <= t_cap
+    t = np.minimum(t_side, t_cap)
+    p = ol + np.where(np.isfinite(t), t, 0.0)[:, None] * dl
+    return t, side, p
+
+
+class PrimitiveSet:
+    """Every primitive of a list of parts, stacked in world pose, for per-primitive camera casting."""
+
+    def __init__(self, parts: list[Part]) -> None:
+        self.parts = parts
+        boxes = [p for p in parts if len(p.boxes)]
+        cyls = [p for p in parts if len(p.cylinders)]
+        cat = np.concatenate
+        self.b_center = cat([p.w_box_center for p in boxes]) if boxes else np.zeros((0, 3))
+        self.b_rot = cat([p.w_box_rot for p in boxes]) if boxes else np.zeros((0, 3, 3))
+        self.b_half = cat([p.box_half for p in boxes]) if boxes else np.zeros((0, 3))
+        self.b_mat = cat([p.box_mat for p in boxes]) if boxes else np.zeros((0, 6), np.int32)
+        self.b_part = cat([np.full(len(p.boxes), parts.index(p)) for p in boxes]).astype(np.int32) if boxes \
+            else np.zeros(0, np.int32)
+        self.c_center = cat([p.w_cyl_center for p in cyls]) if cyls else np.zeros((0, 3))
+        self.c_rot = cat([p.w_cyl_rot for p in cyls]) if cyls else np.zeros((0, 3, 3))
+        self.c_radius = cat([p.cyl_radius for p in cyls]) if cyls else np.zeros(0)
+        self.c_hh = cat([p.cyl_hh for p in cyls]) if cyls else np.zeros(0)
+        self.c_mat = cat([p.cyl_mat for p in cyls]) if cyls else np.zeros((0, 3), np.int32)
+        self.c_part = cat([np.full(len(p.cylinders), parts.index(p)) for p in cyls]).astype(np.int32) if cyls \
+            else np.zeros(0, np.int32)
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        # world corners of every primitive's bounding box
+        self.b_corners = self.b_center[:, None, :] + np.einsum("mkj,mij->mki", signs[None] * self.b_half[:, None, :],
+                                                               self.b_rot)
+        c_half = np.column_stack([self.c_radius, self.c_radius, self.c_hh]) if len(self.c_hh) else np.zeros((0, 3))
+        self.c_corners = self.c_center[:, None, :] + np.einsum("mkj,mij->mki", signs[None] * c_half[:, None, :],
+                                                               self.c_rot)

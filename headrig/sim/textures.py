@@ -9,6 +9,7 @@ surface millimetres to texels, either repeating (floors, walls) or clamped to on
 from __future__ import annotations
 
 from collections.abc import Callable
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -65,10 +66,22 @@ class MaterialLibrary:
         return self.materials[idx]
 
     def build(self) -> None:
-        """Pack every texture and its mip chain into one uint8 atlas with lookup tables."""
+        """Pack every texture and its mip chain into one uint8 atlas with lookup tables.
+
+        Textures are resampled to power-of-two sizes (the mm-per-texel scale follows), so wrapping a texel
+        index is a bit mask rather than a modulo.
+        """
         levels: list[list[np.ndarray]] = []
-        for m in self.materials:
-            chain = [m.texture]
+        for i, m in enumerate(self.materials):
+            h, w = m.texture.shape[:2]
+            w2 = 1 << max(int(round(math.log2(max(w, 1)))), 2)
+            h2 = 1 << max(int(round(math.log2(max(h, 1)))), 2)
+            tex = m.texture
+            if (w2, h2) != (w, h):
+                tex = cv2.resize(tex, (w2, h2), interpolation=cv2.INTER_AREA if w2 < w else cv2.INTER_LINEAR)
+                self.materials[i] = Material(m.name, tex, (m.mm_per_texel[0] * w / w2, m.mm_per_texel[1] * h / h2),
+                                             m.repeat, m.reflectivity, m.specular)
+            chain = [tex]
             while min(chain[-1].shape[:2]) > 4 and len(chain) < 9:
                 h, w = chain[-1].shape[:2]
                 chain.append(cv2.resize(chain[-1], (max(w // 2, 1), max(h // 2, 1)),
@@ -112,30 +125,30 @@ class MaterialLibrary:
         self.reflectivity = np.array([m.reflectivity for m in self.materials], np.float32)
         self.atlas = atlas
         self.atlas_linear = SRGB_LUT[atlas]
+        self.atlas_width = width
+        self.atlas_flat = self.atlas_linear.reshape(-1, 3)
+        # per (material, level): texels per mm and the region in the atlas, flattened for one gather
+        self.inv_mm_min = (1.0 / np.minimum(self.mm_u, self.mm_v)).astype(np.float32)
+        self.k_u = (self.lut_scale / self.mm_u[:, None]).ravel().astype(np.float32)
+        self.k_v = (self.lut_scale / self.mm_v[:, None]).ravel().astype(np.float32)
+        self.f_wmask = (self.lut_w.ravel() - 1).astype(np.int32)
+        self.f_hmask = (self.lut_h.ravel() - 1).astype(np.int32)
+        self.f_x0 = self.lut_x0.ravel()
+        self.f_y0 = self.lut_y0.ravel()
 
     def sample(self, material: np.ndarray, u_mm: np.ndarray, v_mm: np.ndarray, footprint_mm: np.ndarray
                ) -> np.ndarray:
         """Linear RGB albedo (N×3 float32) at surface coordinates, mip level from the pixel footprint."""
         if self.atlas is None:
             self.build()
-        mu = self.mm_u[material]
-        mv = self.mm_v[material]
-        tu = u_mm / mu
-        tv = v_mm / mv
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lvl = np.log2(np.maximum(footprint_mm / np.minimum(mu, mv), 1.0))
-        lvl = np.clip(np.nan_to_num(lvl, nan=0.0) + 0.5, 0, self.n_levels - 1).astype(np.int32)
-        scale = self.lut_scale[material, lvl]
-        w = self.lut_w[material, lvl]
-        h = self.lut_h[material, lvl]
-        iu = np.floor(tu * scale).astype(np.int64)
-        iv = np.floor(tv * scale).astype(np.int64)
-        rep = self.repeat[material]
-        iu = np.where(rep, np.mod(iu, w), np.clip(iu, 0, w - 1))
-        iv = np.where(rep, np.mod(iv, h), np.clip(iv, 0, h - 1))
-        # texture row 0 is the top: v grows upwards on walls
-        iv = h - 1 - iv
-        return self.atlas_linear[self.lut_y0[material, lvl] + iv, self.lut_x0[material, lvl] + iu]
+        lvl = np.log2(np.maximum(footprint_mm * self.inv_mm_min[material], 1.0))
+        lvl = np.minimum(lvl + 0.5, self.n_levels - 1).astype(np.int32)
+        key = material * self.n_levels + lvl
+        iu = (u_mm * self.k_u[key]).astype(np.int32) & self.f_wmask[key]
+        hm = self.f_hmask[key]
+        iv = hm - ((v_mm * self.k_v[key]).astype(np.int32) & hm)
+        flat = (self.f_y0[key] + iv) * self.atlas_width + self.f_x0[key] + iu
+        return self.atlas_flat[flat]
 
 
 # --------------------------------------------------------------------------- texture painters

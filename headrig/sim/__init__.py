@@ -1,0 +1,16 @@
+"""The simulated rig: scene files, sensor models on the devices' specifications, the scripted wearer,
+ground truth, and ``headrig simulate`` / ``headrig demo`` / ``headrig bench sim``.
+
+Public API (see docs/sim.md):
+
+* :func:`headrig.sim.scene.load_scene` — a scene TOML into frozen dataclasses;
+* :class:`headrig.sim.simulation.Simulation` — one session: ``.sources`` (the twins' source callables:
+  ``lasers[name](t_ns)``, ``imu(t_ns)``, ``stereo(t_ns)``, ``depth(t_ns)``, ``remote_events(t0, t1)``),
+  ``.ground_truth()``, ``.envelopes()`` (the recording's messages in log-time order) and ``.write(path)``;
+* :func:`headrig.sim.groundtruth.models_for` — the true model values of one mode in a ground-truth dict.
+
+This module stays light (no numpy/OpenCV at import) so the CLI's help is fast.
+"""
+
+#: what the wearer can be scripted to do
+MODES = ("room", "door", "table", "chair", "furniture", "box", "cylinder", "articulated", "walk", "all")
