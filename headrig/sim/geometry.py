@@ -237,8 +237,8 @@ def cast_boxes(
     normal = np.einsum("nij,nj->ni", rot[idx], n_loc)
     face = axis * 2 + (sign > 0)
     material = mat[idx, face]
-    p_loc = o_loc[idx, 0 if o_loc.shape[1] == 1 else cols] + t[:, None] * d_loc[idx, cols]
-    p_loc = np.where(np.isfinite(p_loc), p_loc, 0.0)
+    t_fin = np.where(np.isfinite(t), t, 0.0)
+    p_loc = o_loc[idx, 0 if o_loc.shape[1] == 1 else cols] + t_fin[:, None] * d_loc[idx, cols]
     hsel = half[idx]
     # surface coordinates in mm from the face's low corner: x faces (y,z), y faces (x,z), z faces (x,y)
     ua = np.where(axis == 0, 1, 0)

@@ -130,8 +130,9 @@ class UrgRangeSource:
         # mixed echoes where the footprint spans a depth step
         near_edge = np.nanmin(np.where(np.isfinite(edge_mm), edge_mm, np.inf), axis=0)
         far_edge = np.nanmax(np.where(np.isfinite(edge_mm), edge_mm, m.range_max_mm * 2), axis=0)
-        lo = np.minimum(near_edge, r)
-        hi = np.maximum(far_edge, np.where(finite, r, lo))
+        lo = np.minimum(near_edge, np.where(finite, r, near_edge))
+        hi = np.maximum(far_edge, np.where(finite, r, far_edge))
+        lo = np.where(np.isfinite(lo), lo, hi)
         straddle = finite & ((hi - lo) > np.maximum(60.0, 0.03 * lo)) & ~no_return & ~weak
         mixed = straddle & (rng.random(len(r)) < m.mixed_pixel_probability)
         edge_err = straddle & ~mixed
