@@ -612,9 +612,10 @@ class SessionBuilder:
             total = lap * laps
             if total > 40000 and laps == 1:
                 continue
-            chosen = pts
+            chosen = list(pts)
             for _ in range(laps - 1):
                 chosen += pts[1:]
+            chosen = _truncate_polyline([start_xy, *chosen], 28000.0)[1:]
             chosen += self.plan.path(chosen[-1], start_xy)
             length = total
             break
@@ -681,6 +682,21 @@ class SessionBuilder:
                     if sg.start_s < total]
         presses = [p for p in self.presses if p.t_s < total]
         return Session(s, self.world, mode, self.trajectory, segments, presses, self.timeline, total)
+
+
+def _truncate_polyline(pts: list[tuple[float, float]], max_len: float) -> list[tuple[float, float]]:
+    """The polyline cut where its length reaches ``max_len``."""
+    out = [pts[0]]
+    total = 0.0
+    for a, b in zip(pts, pts[1:]):
+        seg = math.hypot(b[0] - a[0], b[1] - a[1])
+        if total + seg >= max_len:
+            f = (max_len - total) / max(seg, 1e-9)
+            out.append((a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])))
+            return out
+        out.append(b)
+        total += seg
+    return out
 
 
 def _rot_x_deg(deg: float) -> np.ndarray:
