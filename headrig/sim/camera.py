@@ -91,7 +91,6 @@ class RayCamera:
         self.z_per_t = (1.0 / np.linalg.norm(d, axis=2)).astype(np.float32)
         self.dirs = (d * self.z_per_t[..., None]).astype(np.float32)
         #: the same rays laid out (3, N) for the fast shell caster
-        self.dirs_t = np.ascontiguousarray(self.dirs.reshape(-1, 3).T)
         self.pixel_angle = (self.z_per_t ** 2 / f).astype(np.float32)
         if norm is not None:
             self.map_x = (norm[..., 0] * f + self.cx0).astype(np.float32)
@@ -100,6 +99,20 @@ class RayCamera:
             self.map_x = (np.arange(w)[None, :] - intr.k[0, 2] + self.cx0 + np.zeros((h, 1))).astype(np.float32)
             self.map_y = (np.arange(h)[:, None] - intr.k[1, 2] + self.cy0 + np.zeros((1, w))).astype(np.float32)
         self._mask = np.zeros((self.ch, self.cw), np.uint8)
+        # canvas pixels the warp actually reads (bilinear: the 2x2 around each sample)
+        need = np.zeros((self.ch, self.cw), bool)
+        mx = np.clip(self.map_x, 0, self.cw - 1)
+        my = np.clip(self.map_y, 0, self.ch - 1)
+        for dx in (0, 1):
+            for dy in (0, 1):
+                need[np.clip(np.floor(my).astype(int) + dy, 0, self.ch - 1),
+                     np.clip(np.floor(mx).astype(int) + dx, 0, self.cw - 1)] = True
+        need = cv2.dilate(need.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        self.needed = np.nonzero(need.ravel())[0]
+        self.dirs_t = np.ascontiguousarray(self.dirs.reshape(-1, 3)[self.needed].T)
+        self.pixel_angle_needed = self.pixel_angle.ravel()[self.needed]
+        self.canvas_to_needed = np.full(self.ch * self.cw, -1, np.int64)
+        self.canvas_to_needed[self.needed] = np.arange(len(self.needed))
         if norm is None:
             u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
             norm = np.dstack([(u - intr.k[0, 2]) / f, (v - intr.k[1, 2]) / f])
@@ -190,23 +203,30 @@ def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: W
     ``shade``: compute the radiance image; ``geometry``: also warp part ids and normals onto the image grid
     (the depth is always returned).
     """
-    dirs_t = rot_wc.astype(np.float32) @ cam.dirs_t  # (3, N)
+    # only the canvas pixels the lens warp reads are cast (index space: position in cam.needed)
+    dirs_t = rot_wc.astype(np.float32) @ cam.dirs_t  # (3, Nn)
     hits = cast_shell_soa(pos_wc, dirs_t, world.shell)
     t, normal, material, u, v, part_id = hits.t, hits.normal, hits.material, hits.u, hits.v, hits.part
+    lookup = cam.canvas_to_needed
     rot_cw = rot_wc.T
     prims = PrimitiveSet(parts)
     o = np.asarray(pos_wc, dtype=np.float64)
     bpix, bk = _silhouettes(cam, prims.b_corners, rot_cw, pos_wc)
     cpix, ck = _silhouettes(cam, prims.c_corners, rot_cw, pos_wc)
+    bpix, cpix = lookup[bpix], lookup[cpix]
+    bk, ck = bk[bpix >= 0], ck[cpix >= 0]
+    bpix, cpix = bpix[bpix >= 0], cpix[cpix >= 0]
     tb = tc = None
     if len(bpix):
         d = dirs_t[:, bpix].T.astype(np.float64)
         tb, axis, sign, p_loc = box_pairs(o, d, prims.b_center[bk], prims.b_rot[bk], prims.b_half[bk])
+        tb = tb.astype(t.dtype)  # the winner test below compares against t exactly
         np.minimum.at(t, bpix, tb)
     if len(cpix):
         dc = dirs_t[:, cpix].T.astype(np.float64)
         tc, side, pc = cylinder_pairs(o, dc, prims.c_center[ck], prims.c_rot[ck], prims.c_radius[ck],
                                       prims.c_hh[ck])
+        tc = tc.astype(t.dtype)
         np.minimum.at(t, cpix, tc)
     if tb is not None:
         win = np.nonzero(np.isfinite(tb) & (tb == t[bpix]))[0]
@@ -237,16 +257,25 @@ def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: W
             v[sel] = np.where(sd, p[:, 2] + prims.c_hh[k], p[:, 1] + rad)
             part_id[sel] = prims.c_part[k]
     ch, cw = cam.ch, cam.cw
+    n_canvas = ch * cw
     radiance = None
     if shade:
-        rad_c = shade_pixels(world.lib, t, normal, material, u, v, dirs_t.T, cam.pixel_angle.ravel()).reshape(ch, cw, 3)
-        radiance = cam.to_image(rad_c)
-    depth_c = np.minimum(t.reshape(ch, cw), 1e9).astype(np.float32) * cam.z_per_t
+        rad = shade_pixels(world.lib, t, normal, material, u, v, dirs_t.T, cam.pixel_angle_needed)
+        rad_c = np.zeros((n_canvas, 3), np.float32)
+        rad_c[cam.needed] = rad
+        radiance = cam.to_image(rad_c.reshape(ch, cw, 3))
+    t_c = np.full(n_canvas, 1e9, np.float32)
+    t_c[cam.needed] = np.minimum(t, 1e9)
+    depth_c = t_c.reshape(ch, cw) * cam.z_per_t
     depth = cam.to_image(depth_c, nearest=True)
     depth[depth >= 1e8] = np.inf
     if geometry:
-        part_img = cam.to_image(part_id.reshape(ch, cw).astype(np.float32), nearest=True).astype(np.int32)
-        normal_img = cam.to_image(normal.reshape(ch, cw, 3).astype(np.float32), nearest=True)
+        pc = np.full(n_canvas, -2.0, np.float32)
+        pc[cam.needed] = part_id
+        nc = np.zeros((n_canvas, 3), np.float32)
+        nc[cam.needed] = normal
+        part_img = cam.to_image(pc.reshape(ch, cw), nearest=True).astype(np.int32)
+        normal_img = cam.to_image(nc.reshape(ch, cw, 3), nearest=True)
     else:
         part_img = np.zeros((0, 0), np.int32)
         normal_img = np.zeros((0, 0, 3), np.float32)
@@ -333,7 +362,7 @@ class ColourSensor:
             mono = img
         electrons = np.clip(mono, 0.0, 1.2) * m.full_well_e
         noise_e = np.sqrt(electrons + (m.read_noise_dn / 255.0 * m.full_well_e) ** 2)
-        electrons = electrons + noise_e * self.rng.standard_normal(electrons.shape).astype(np.float32)
+        electrons = electrons + noise_e * self.rng.standard_normal(electrons.shape, dtype=np.float32)
         dn12 = np.clip(electrons / m.full_well_e * 4095.0, 0, 4095).astype(np.int32)
         out8 = _GAMMA[dn12]
         if m.bayer:

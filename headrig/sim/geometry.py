@@ -465,10 +465,12 @@ SHELL_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1
 
 def _exit_soa(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exit distance and face (axis*2+high) of rays ``d`` (3, N) from one origin inside an AABB."""
+    # Python floats keep float32 rays in float32
+    ox, oy, oz = (float(v) for v in o)
     with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(d[0] > 0, hi[0] - o[0], lo[0] - o[0]) / d[0]
-        ty = np.where(d[1] > 0, hi[1] - o[1], lo[1] - o[1]) / d[1]
-        tz = np.where(d[2] > 0, hi[2] - o[2], lo[2] - o[2]) / d[2]
+        tx = np.where(d[0] > 0, np.float32(float(hi[0]) - ox), np.float32(float(lo[0]) - ox)) / d[0]
+        ty = np.where(d[1] > 0, np.float32(float(hi[1]) - oy), np.float32(float(lo[1]) - oy)) / d[1]
+        tz = np.where(d[2] > 0, np.float32(float(hi[2]) - oz), np.float32(float(lo[2]) - oz)) / d[2]
     tx[~np.isfinite(tx) | (tx < 0)] = np.inf
     ty[~np.isfinite(ty) | (ty < 0)] = np.inf
     tz[~np.isfinite(tz) | (tz < 0)] = np.inf
@@ -482,15 +484,16 @@ def cast_shell_soa(o: np.ndarray, d: np.ndarray, shell: Shell) -> Hits:
     """:func:`cast_shell` for one origin and directions laid out as (3, N) — the camera fast path."""
     o = np.asarray(o, dtype=np.float64)
     t, face = _exit_soa(o, d, shell.lo, shell.hi)
-    px = o[0] + t * d[0]
-    py = o[1] + t * d[1]
-    pz = o[2] + t * d[2]
+    ox, oy, oz = (float(v) for v in o)
+    px = ox + t * d[0]
+    py = oy + t * d[1]
+    pz = oz + t * d[2]
     mats = np.asarray(shell.face_materials, np.int32)
     material = mats[face]
     part = np.full(t.shape, -1, np.int32)
     axis = face // 2
-    u = np.where(axis == 0, py - shell.lo[1], px - shell.lo[0])
-    v = np.where(axis == 2, py - shell.lo[1], pz - shell.lo[2])
+    u = np.where(axis == 0, py - float(shell.lo[1]), px - float(shell.lo[0]))
+    v = np.where(axis == 2, py - float(shell.lo[1]), pz - float(shell.lo[2]))
     for hole in shell.holes:
         along = py if hole.axis == 0 else px
         inside = (axis == hole.axis) & (along >= hole.lo) & (along <= hole.hi) & (pz >= hole.z0) & (pz <= hole.z1)
@@ -504,10 +507,10 @@ def cast_shell_soa(o: np.ndarray, d: np.ndarray, shell: Shell) -> Hits:
         face[idx] = fc
         cm = np.asarray(shell.corridor_materials[hole.corridor], np.int32)
         material[idx] = cm[fc]
-        qx, qy, qz = o[0] + tc * ds[0], o[1] + tc * ds[1], o[2] + tc * ds[2]
+        qx, qy, qz = ox + tc * ds[0], oy + tc * ds[1], oz + tc * ds[2]
         ac = fc // 2
-        u[idx] = np.where(ac == 0, qy - lo[1], qx - lo[0])
-        v[idx] = np.where(ac == 2, qy - lo[1], qz - lo[2])
+        u[idx] = np.where(ac == 0, qy - float(lo[1]), qx - float(lo[0]))
+        v[idx] = np.where(ac == 2, qy - float(lo[1]), qz - float(lo[2]))
         part[idx] = -3 - hole.corridor
     return Hits(t=t, normal=SHELL_NORMALS[face], material=material, u=u, v=v,
                 reflectivity=np.full(t.shape, shell.reflectivity, np.float32), part=part)
@@ -520,7 +523,7 @@ def box_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray,
     Returns t (inf = miss), the entry axis, the entry sign and the local hit point (P, 3).
     """
     d_loc = np.einsum("pi,pij->pj", d, rot)
-    o_loc = np.einsum("pi,pij->pj", o[None, :] - center, rot)
+    o_loc = np.einsum("pi,pij->pj", (o if o.ndim == 2 else o[None, :]) - center, rot)
     inv = _safe_inv(d_loc)
     t0 = (-half - o_loc) * inv
     t1 = (half - o_loc) * inv
@@ -540,7 +543,7 @@ def cylinder_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.nda
                    hh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ray/cylinder pairs (see :func:`box_pairs`): t, whether the side was hit, local hit point."""
     dl = np.einsum("pi,pij->pj", d, rot)
-    ol = np.einsum("pi,pij->pj", o[None, :] - center, rot)
+    ol = np.einsum("pi,pij->pj", (o if o.ndim == 2 else o[None, :]) - center, rot)
     a = dl[:, 0] ** 2 + dl[:, 1] ** 2
     b = 2 * (ol[:, 0] * dl[:, 0] + ol[:, 1] * dl[:, 1])
     c = ol[:, 0] ** 2 + ol[:, 1] ** 2 - radius ** 2
@@ -572,6 +575,7 @@ class PrimitiveSet:
         self.b_rot = cat([p.w_box_rot for p in boxes]) if boxes else np.zeros((0, 3, 3))
         self.b_half = cat([p.box_half for p in boxes]) if boxes else np.zeros((0, 3))
         self.b_mat = cat([p.box_mat for p in boxes]) if boxes else np.zeros((0, 6), np.int32)
+        self.b_refl = cat([p.box_refl for p in boxes]) if boxes else np.zeros(0)
         self.b_part = cat([np.full(len(p.boxes), parts.index(p)) for p in boxes]).astype(np.int32) if boxes \
             else np.zeros(0, np.int32)
         self.c_center = cat([p.w_cyl_center for p in cyls]) if cyls else np.zeros((0, 3))
@@ -579,6 +583,7 @@ class PrimitiveSet:
         self.c_radius = cat([p.cyl_radius for p in cyls]) if cyls else np.zeros(0)
         self.c_hh = cat([p.cyl_hh for p in cyls]) if cyls else np.zeros(0)
         self.c_mat = cat([p.cyl_mat for p in cyls]) if cyls else np.zeros((0, 3), np.int32)
+        self.c_refl = cat([p.cyl_refl for p in cyls]) if cyls else np.zeros(0)
         self.c_part = cat([np.full(len(p.cylinders), parts.index(p)) for p in cyls]).astype(np.int32) if cyls \
             else np.zeros(0, np.int32)
         signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
@@ -588,3 +593,46 @@ class PrimitiveSet:
         c_half = np.column_stack([self.c_radius, self.c_radius, self.c_hh]) if len(self.c_hh) else np.zeros((0, 3))
         self.c_corners = self.c_center[:, None, :] + np.einsum("mkj,mij->mki", signs[None] * c_half[:, None, :],
                                                                self.c_rot)
+
+
+def cast_plane_rays(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: list[Part],
+                    plane_point: np.ndarray, plane_normal: np.ndarray, margin: float = 150.0
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rays that (nearly) lie in one plane, as a 2-D laser's do: only primitives within ``margin`` of the
+    plane are tested. Returns t (inf = miss), world normals and reflectivity per ray."""
+    hits = cast_shell(origins, dirs, shell)
+    t, normal, refl = hits.t.copy(), hits.normal.copy(), hits.reflectivity.astype(float).copy()
+    prims = PrimitiveSet(parts)
+    n = len(dirs)
+    rays = np.arange(n)
+    for kind in ("b", "c"):
+        corners = prims.b_corners if kind == "b" else prims.c_corners
+        if len(corners) == 0:
+            continue
+        dist = (corners - plane_point) @ plane_normal
+        keep = np.nonzero((dist.min(axis=1) < margin) & (dist.max(axis=1) > -margin))[0]
+        if len(keep) == 0:
+            continue
+        rr = np.repeat(rays, len(keep))
+        kk = np.tile(keep, n)
+        o, d = origins[rr], dirs[rr]
+        if kind == "b":
+            tp, axis, sign, _p = box_pairs(o, d, prims.b_center[kk], prims.b_rot[kk], prims.b_half[kk])
+        else:
+            tp, side, p = cylinder_pairs(o, d, prims.c_center[kk], prims.c_rot[kk], prims.c_radius[kk], prims.c_hh[kk])
+        np.minimum.at(t, rr, tp)
+        win = np.nonzero(np.isfinite(tp) & (tp == t[rr]))[0]
+        if len(win) == 0:
+            continue
+        sel, k = rr[win], kk[win]
+        if kind == "b":
+            normal[sel] = prims.b_rot[k, :, axis[win]] * sign[win][:, None]
+            refl[sel] = prims.b_refl[k]
+        else:
+            pw = p[win]
+            rad = prims.c_radius[k]
+            n_loc = np.where(side[win][:, None], np.column_stack([pw[:, 0] / rad, pw[:, 1] / rad, np.zeros(len(win))]),
+                             np.column_stack([np.zeros(len(win)), np.zeros(len(win)), np.sign(pw[:, 2])]))
+            normal[sel] = np.einsum("pij,pj->pi", prims.c_rot[k], n_loc)
+            refl[sel] = prims.c_refl[k]
+    return t, normal, refl

@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from headrig.sim.geometry import cast_world
+from headrig.sim.geometry import cast_plane_rays
 from headrig.sim.rig import Mount
 from headrig.sim.scene import LaserModel
 from headrig.sim.trajectory import Trajectory
@@ -104,10 +104,13 @@ class UrgRangeSource:
         parts = self.world.parts(self.state_at(t_mid), mid.rot[0], mid.pos_mm[0])
         n = len(steps)
         dirs = np.einsum("nij,knj->kni", r_wl, self._dirs_laser).reshape(-1, 3)
-        hits = cast_world(np.tile(origins, (3, 1)), dirs, self.world.shell, parts)
-        t = hits.t.reshape(3, n)
-        cos_inc = np.abs(np.einsum("ni,ni->n", hits.normal.reshape(3, n, 3)[0], dirs.reshape(3, n, 3)[0]))
-        refl = hits.reflectivity.reshape(3, n)[0]
+        # the scan plane (laser x-y) at mid-scan; a head turning during the scan stays within the margin
+        plane_n = r_wl[n // 2][:, 2]
+        t_all, normal, refl_all = cast_plane_rays(np.tile(origins, (3, 1)), dirs, self.world.shell, parts,
+                                                  origins[n // 2], plane_n, margin=200.0)
+        t = t_all.reshape(3, n)
+        cos_inc = np.abs(np.einsum("ni,ni->n", normal.reshape(3, n, 3)[0], dirs.reshape(3, n, 3)[0]))
+        refl = refl_all.reshape(3, n)[0]
         true = t[0]
         self.last_true_mm = true.copy()
         self.last_times_s = times
