@@ -22,6 +22,7 @@ press the ``idle`` button (when the rig maps one). The acts:
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,14 +30,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from headrig.errors import ConfigError
+from headrig.sim import MODES
 from headrig.sim.geometry import rot_z
 from headrig.sim.planning import FloorPlan
 from headrig.sim.rig import SimRig
 from headrig.sim.scene import Scene, wall_frame, wall_point
 from headrig.sim.trajectory import MotionScript, Trajectory, aim, min_jerk
 from headrig.sim.world import HandPose, World, WorldState, hand_rotation
-
-from headrig.sim import MODES
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,7 @@ class Timeline:
             return 0.0
         if t <= keys[0][0]:
             return keys[0][1] if keys[0][0] <= 0 else 0.0 if t < keys[0][0] else keys[0][1]
-        for (t0, v0), (t1, v1) in zip(keys, keys[1:]):
+        for (t0, v0), (t1, v1) in itertools.pairwise(keys):
             if t0 <= t <= t1:
                 if t1 <= t0:
                     return v1
@@ -184,7 +184,7 @@ class SessionBuilder:
         return self.world.shoulder_scene(pos, math.atan2(rot[1, 0], rot[0, 0]))
 
     def rest_hand(self, t: float) -> np.ndarray:
-        rot, pos = self.head(t)
+        rot, _pos = self.head(t)
         yaw = math.atan2(rot[1, 0], rot[0, 0])
         return self.shoulder(t) + rot_z(math.degrees(yaw)) @ np.array([120.0, 40.0, -480.0])
 
@@ -215,7 +215,7 @@ class SessionBuilder:
     def door(self, i: int) -> None:
         s, w = self.scene, self.world
         door = s.door[i]
-        _spec, _part, frame_rot, hinge, _turn = w.door_leaves[i]
+        _spec, _part, frame_rot, _hinge, _turn = w.door_leaves[i]
         inward = frame_rot @ np.array([0.0, 1.0, 0.0])
         centre_along = door.offset_mm + door.width_mm / 2
         opening_centre = np.array([*wall_point(s, door.wall, centre_along, 0.0), 0.0])
@@ -267,7 +267,7 @@ class SessionBuilder:
                 hold_angle = float(a)
             reach_end = 560.0
         t_pull = 2.8
-        n = int(round(t_pull / 0.01))
+        n = round(t_pull / 0.01)
         taus = np.arange(1, n + 1) / n
         angles = hold_angle * min_jerk(taus)
         xs, yaws, pitches = [], [], []
@@ -282,7 +282,7 @@ class SessionBuilder:
             [(t_open, 0.0), (t_release, hold_angle), (t_release + 1.6, door.open_deg)])
 
         def hand_at(t: float) -> HandPose:
-            rot, pos = self.head(t)
+            _rot, _pos = self.head(t)
             theta = self.timeline._keyed(self.timeline.door_keys[i], t)
             knob = w.door_knob_scene(i, min(theta, hold_angle))
             shoulder = self.shoulder(t)
@@ -404,7 +404,7 @@ class SessionBuilder:
     def furniture(self, i: int) -> None:
         f = self.scene.furniture[i]
         fw, fd, fh = f.size_mm
-        (ox, oy), (ax, ay), (nx, ny) = wall_frame(self.scene, f.wall)
+        (_ox, _oy), (ax, ay), (nx, ny) = wall_frame(self.scene, f.wall)
         along = np.array([ax, ay])
         inward = np.array([nx, ny])
         front_centre = np.array(wall_point(self.scene, f.wall, f.offset_mm + fw / 2, fd))
@@ -526,9 +526,9 @@ class SessionBuilder:
     def articulated(self, i: int) -> None:
         s, w = self.scene, self.world
         a = s.articulated[i]
-        bw, bd, bh = a.body_size_mm
+        _bw, bd, _bh = a.body_size_mm
         pw, pt, ph = a.part_size_mm
-        spec, _part, frame_rot, joint, handle_local, _turn = w.articulated_parts[i]
+        _spec, _part, frame_rot, joint, _handle_local, _turn = w.articulated_parts[i]
         outward = frame_rot @ np.array([0.0, 1.0, 0.0])
         part_centre_along = a.offset_mm + a.part_center_along_mm
         front = np.array([*wall_point(s, a.wall, part_centre_along, bd + pt), a.part_bottom_mm + ph / 2])
@@ -688,7 +688,7 @@ def _truncate_polyline(pts: list[tuple[float, float]], max_len: float) -> list[t
     """The polyline cut where its length reaches ``max_len``."""
     out = [pts[0]]
     total = 0.0
-    for a, b in zip(pts, pts[1:]):
+    for a, b in itertools.pairwise(pts):
         seg = math.hypot(b[0] - a[0], b[1] - a[1])
         if total + seg >= max_len:
             f = (max_len - total) / max(seg, 1e-9)

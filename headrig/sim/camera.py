@@ -80,8 +80,8 @@ class RayCamera:
             xn_lo, xn_hi = -intr.k[0, 2] / f, (w - 1 - intr.k[0, 2]) / f
             yn_lo, yn_hi = -intr.k[1, 2] / f, (h - 1 - intr.k[1, 2]) / f
         # canvas pixel (i, j) looks along normalised (xn_lo + j/f, yn_lo + i/f)
-        self.cw = int(math.ceil((xn_hi - xn_lo) * f)) + 3
-        self.ch = int(math.ceil((yn_hi - yn_lo) * f)) + 3
+        self.cw = math.ceil((xn_hi - xn_lo) * f) + 3
+        self.ch = math.ceil((yn_hi - yn_lo) * f) + 3
         self.cx0 = -xn_lo * f + 1.0
         self.cy0 = -yn_lo * f + 1.0
         xs = (np.arange(self.cw) - self.cx0) / f
@@ -348,11 +348,11 @@ class ColourSensor:
             img = cv2.GaussianBlur(img, (0, 0), self.blur_sigma)
         length = math.hypot(*blur_px)
         if m.motion_blur and length > 0.6:
-            n = int(math.ceil(length)) | 1
+            n = math.ceil(length) | 1
             kernel = np.zeros((n, n), np.float32)
             c = n // 2
             for s in np.linspace(-0.5, 0.5, 2 * n):
-                kernel[int(round(c + s * blur_px[1])), int(round(c + s * blur_px[0]))] += 1.0
+                kernel[round(c + s * blur_px[1]), round(c + s * blur_px[0])] += 1.0
             kernel /= kernel.sum()
             img = cv2.filter2D(img, -1, kernel)
         img = img * (self.vignette * (gain * self.gain_scale))[..., None]
@@ -492,7 +492,6 @@ class DepthRenderer:
         return self.render((t_ns - self.t0_ns) / 1e9)
 
     def render(self, t_s: float) -> np.ndarray:
-        m = self.model
         rot, pos = self.pose(t_s)
         p = self.trajectory.evaluate(t_s)
         parts = self.world.parts(self.state_at(t_s), p.rot[0], p.pos_mm[0])

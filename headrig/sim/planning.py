@@ -23,8 +23,8 @@ class FloorPlan:
         self.scene = scene
         self.clearance = clearance_mm
         w, d, _ = scene.room.size_mm
-        self.nx = int(math.ceil(w / CELL_MM))
-        self.ny = int(math.ceil(d / CELL_MM))
+        self.nx = math.ceil(w / CELL_MM)
+        self.ny = math.ceil(d / CELL_MM)
         self.blocked_raw = np.zeros((self.ny, self.nx), np.uint8)
         for _kind, _i, poly in footprints(scene):
             self.add_polygon(poly)
@@ -36,7 +36,7 @@ class FloorPlan:
         self._graph = None
 
     def _inflate(self) -> None:
-        r = int(math.ceil(self.clearance / CELL_MM))
+        r = math.ceil(self.clearance / CELL_MM)
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         grown = cv2.dilate(self.blocked_raw, kernel)
         grown[:r, :] = 1

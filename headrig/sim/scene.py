@@ -15,6 +15,7 @@ unknown key is an error naming the key and the file; the dataclass defaults are 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -660,8 +661,10 @@ def check_layout(scene: Scene) -> None:
         if door.height_mm > h - 50:
             raise ConfigError(f"{where}: height_mm {door.height_mm} does not fit under the ceiling at {h}")
         spans[door.wall].append((door.offset_mm, door.offset_mm + door.width_mm, f"[[door]] #{i + 1}"))
-    for kind, items in (("furniture", scene.furniture), ("articulated", scene.articulated)):
-        for i, item in enumerate(items):
+    placed: tuple[tuple[str, tuple[Any, ...]], ...] = (("furniture", scene.furniture),
+                                                       ("articulated", scene.articulated))
+    for kind, objs in placed:
+        for i, item in enumerate(objs):
             size = item.size_mm if kind == "furniture" else item.body_size_mm
             where = f"{src}: [[{kind}]] #{i + 1}"
             if item.offset_mm + size[0] > wall_length(scene, item.wall):
@@ -670,9 +673,9 @@ def check_layout(scene: Scene) -> None:
             if size[2] > h:
                 raise ConfigError(f"{where}: height {size[2]} is taller than the room ({h})")
             spans[item.wall].append((item.offset_mm, item.offset_mm + size[0], f"[[{kind}]] #{i + 1}"))
-    for wall, items in spans.items():
-        items.sort()
-        for (a0, a1, n0), (b0, _b1, n1) in zip(items, items[1:]):
+    for wall, wall_spans in spans.wall_spans():
+        wall_spans.sort()
+        for (a0, a1, n0), (b0, _b1, n1) in itertools.pairwise(wall_spans):
             if b0 < a1 - 1e-6:
                 raise ConfigError(f"{src}: {n0} and {n1} overlap on wall {wall} ({a0:.0f}..{a1:.0f} and "
                                   f"from {b0:.0f})")

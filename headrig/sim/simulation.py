@@ -75,7 +75,7 @@ class Sources:
         """Key events (time, Linux key name, value 1 = down / 0 = up) with ``t_from <= t < t_to``."""
         out = []
         for p in self.session.presses:
-            t = self.t0_ns + int(round(p.t_s * 1e9))
+            t = self.t0_ns + round(p.t_s * 1e9)
             if t_from_ns <= t < t_to_ns:
                 out.append((t, p.key, p.value))
         return out
@@ -142,12 +142,12 @@ class Simulation:
     # ------------------------------------------------------------------ the recording
 
     def _ns(self, t_s: float) -> int:
-        return self.t0_ns + int(round(t_s * 1e9))
+        return self.t0_ns + round(t_s * 1e9)
 
     def _latency(self, rng: np.random.Generator, mean_ms: float, jitter_ms: float) -> int:
         # transport latency is never below a floor; its tail is one-sided (a gamma-ish spread)
         extra = abs(rng.normal(0.0, jitter_ms))
-        return int(round(max(mean_ms - jitter_ms, 0.2) * 1e6 + extra * 1e6))
+        return round(max(mean_ms - jitter_ms, 0.2) * 1e6 + extra * 1e6)
 
     def _laser_stream(self, name: str) -> Iterator[tuple[int, int, str, Any]]:
         src = self.sources.lasers[name]
@@ -206,7 +206,7 @@ class Simulation:
             stamp = self._ns(t)
             arrival = max(stamp + self._latency(rng, timing.imu_latency_ms, timing.imu_jitter_ms), last + 1)
             last = arrival
-            dev_ns = int(round(k * (1e9 / m.rate_hz)))
+            dev_ns = round(k * (1e9 / m.rate_hz))
             yield (arrival, 2, "/imu/data", ImuSample(
                 stamp, frame, tuple(map(float, accel)), tuple(map(float, gyro)), seq=k,  # type: ignore[arg-type]
                 device_time_ns=dev_ns, accel_covariance=acov, gyro_covariance=gcov))
@@ -238,7 +238,7 @@ class Simulation:
             yield (arrival, 4, "/stereo/left/camera_info", CameraInfo(stamp, left_frame, **left_info))
             yield (arrival, 5, "/stereo/right/camera_info", CameraInfo(stamp, "camera_right", **right_info))
             yield (arrival, 6, "/stereo", StereoFramePair(stamp, left, right, "rgb8", seq=k,
-                                                          device_time_ns=int(round(t * 1e9)),
+                                                          device_time_ns=round(t * 1e9),
                                                           left_frame_id=left_frame, right_frame_id="camera_right",
                                                           dropped_before=dropped))
             dropped = 0
@@ -257,7 +257,7 @@ class Simulation:
         for seg in self.session.segments:
             if seg.mode not in m.enabled_modes:
                 continue
-            k0 = int(math.ceil(seg.start_s / period))
+            k0 = math.ceil(seg.start_s / period)
             k1 = int(seg.end_s / period)
             for k in range(k0, k1 + 1):
                 t = k * period
@@ -290,13 +290,12 @@ class Simulation:
                 button_names=tuple(keys), buttons=tuple(state[k] for k in keys),
                 button_codes=tuple(KEY_CODES[k] for k in keys)))
             action = actions.get(press.key, "")
-            if press.value == 1 and action and action not in ("record_toggle", "snapshot"):
-                # the mode manager switches as the press arrives (a second press of a mode's button marks a
-                # frame, e.g. the table's end frame, and keeps the mode)
-                if action != mode:
-                    yield (arrival + 200_000, 10, "/headrig/mode",
-                           ModeChange(arrival + 200_000, action, mode, reason=f"remote {press.key}"))
-                    mode = action
+            # the mode manager switches as the press arrives (a second press of a mode's button marks a
+            # frame, e.g. the table's end frame, and keeps the mode)
+            if press.value == 1 and action and action not in ("record_toggle", "snapshot") and action != mode:
+                yield (arrival + 200_000, 10, "/headrig/mode",
+                       ModeChange(arrival + 200_000, action, mode, reason=f"remote {press.key}"))
+                mode = action
 
     def _ground_truth_stream(self) -> Iterator[tuple[int, int, str, Any]]:
         n = int(self.duration_s * GROUND_TRUTH_RATE_HZ) + 1

@@ -8,8 +8,8 @@ surface millimetres to texels, either repeating (floors, walls) or clamped to on
 
 from __future__ import annotations
 
-from collections.abc import Callable
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -74,8 +74,8 @@ class MaterialLibrary:
         levels: list[list[np.ndarray]] = []
         for i, m in enumerate(self.materials):
             h, w = m.texture.shape[:2]
-            w2 = 1 << max(int(round(math.log2(max(w, 1)))), 2)
-            h2 = 1 << max(int(round(math.log2(max(h, 1)))), 2)
+            w2 = 1 << max(round(math.log2(max(w, 1))), 2)
+            h2 = 1 << max(round(math.log2(max(h, 1))), 2)
             tex = m.texture
             if (w2, h2) != (w, h):
                 tex = cv2.resize(tex, (w2, h2), interpolation=cv2.INTER_AREA if w2 < w else cv2.INTER_LINEAR)
@@ -112,7 +112,7 @@ class MaterialLibrary:
         self.lut_h = np.ones((n, nl), np.int32)
         self.lut_scale = np.ones((n, nl), np.float32)
         for i, chain in enumerate(levels):
-            h0, w0 = chain[0].shape[:2]
+            _h0, w0 = chain[0].shape[:2]
             for lvl in range(nl):
                 x0, y0, w, h = placed[(i, min(lvl, len(chain) - 1))]
                 self.lut_x0[i, lvl], self.lut_y0[i, lvl] = x0, y0
@@ -184,7 +184,7 @@ def carpet(rng: np.random.Generator, rgb: tuple[int, int, int], size: int = 256)
 
 
 def wood(rng: np.random.Generator, rgb: tuple[int, int, int], size: int = 256, planks: int = 0) -> np.ndarray:
-    y, x = np.mgrid[0:size, 0:size].astype(np.float32)
+    y, _x = np.mgrid[0:size, 0:size].astype(np.float32)
     warp = 6.0 * _noise(rng, (size, size), 30)
     grain = np.sin((y + warp) * 2 * np.pi / 9.0) * 0.5 + 0.3 * _noise(rng, (size, size), 4)
     img = _colour(rgb, grain, 0.10)

@@ -166,7 +166,7 @@ class MotionScript:
     # ------------------------------------------------------------------ moves
 
     def hold(self, duration: float) -> MotionScript:
-        n = max(int(round(duration / SAMPLE_DT)), 1)
+        n = max(round(duration / SAMPLE_DT), 1)
         t = self.now + SAMPLE_DT * np.arange(1, n + 1)
         self._append(t, np.repeat(self.state[None, :], n, axis=0), np.zeros(n))
         return self
@@ -187,7 +187,7 @@ class MotionScript:
             goal[4] = math.radians(pitch_deg)
         if roll_deg is not None:
             goal[5] = math.radians(roll_deg)
-        n = max(int(round(duration / SAMPLE_DT)), 2)
+        n = max(round(duration / SAMPLE_DT), 2)
         s = min_jerk(np.arange(1, n + 1) / n)
         c = start[None, :] + s[:, None] * (goal - start)[None, :]
         t = self.now + SAMPLE_DT * np.arange(1, n + 1)
@@ -243,7 +243,7 @@ class MotionScript:
         # trapezoid speed profile with smooth ramps of 0.8 s
         ramp = 0.8
         duration = length / speed + ramp
-        n = max(int(round(duration / SAMPLE_DT)), 2)
+        n = max(round(duration / SAMPLE_DT), 2)
         tau = np.arange(1, n + 1) * SAMPLE_DT
         v = speed * np.minimum(1.0, np.minimum(min_jerk(tau / ramp), min_jerk((duration - tau) / ramp)))
         s_t = np.cumsum(v) * SAMPLE_DT

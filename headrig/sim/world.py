@@ -139,7 +139,7 @@ class World:
                                       self.m_ceiling))
         thick = s.room.wall_thickness_mm
         for i, door in enumerate(s.door):
-            (ox, oy), (ax, ay), (nx, ny) = wall_frame(s, door.wall)
+            (ox, oy), (_ax, _ay), (nx, ny) = wall_frame(s, door.wall)
             axis = 0 if door.wall in ("x0", "x1") else 1
             plane = float(ox if axis == 0 else oy)
             lo_along = door.offset_mm
@@ -181,7 +181,7 @@ class World:
 
     def _build_static(self) -> None:
         s = self.scene
-        w, d, h = s.room.size_mm
+        _w, _d, h = s.room.size_mm
         thick = s.room.wall_thickness_mm
         r = self.lib.rng
         # door jambs and lintels: the inside of the wall around each opening
@@ -230,7 +230,7 @@ class World:
     def _decor(self) -> None:
         """Skirting boards, sockets, a light switch and a couple of pictures per wall, from the seed."""
         s = self.scene
-        w, d, h = s.room.size_mm
+        w, d, _h = s.room.size_mm
         r = self.rng
         occupied: dict[str, list[tuple[float, float]]] = {k: [] for k in ("x0", "x1", "y0", "y1")}
         for door in s.door:
@@ -426,7 +426,7 @@ class World:
 
     def door_knob_scene(self, i: int, angle_deg: float, side: str = "room") -> np.ndarray:
         """Centre of the door's knob grip (on the room or far side) at an opening angle, scene mm."""
-        door, part, rot, hinge, turn = self.door_leaves[i]
+        _door, part, rot, hinge, turn = self.door_leaves[i]
         knob = part.cylinders[0]
         offset = knob.half_height - 30.0
         # knob axis is local +y of the hinge frame (room side)
@@ -435,7 +435,7 @@ class World:
         return r_open @ p_local + hinge
 
     def door_pose(self, i: int, angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
-        door, part, rot, hinge, turn = self.door_leaves[i]
+        _door, _part, rot, hinge, turn = self.door_leaves[i]
         return rot @ rot_z(turn * angle_deg), hinge
 
     # ------------------------------------------------------------------ articulated
@@ -557,20 +557,20 @@ class World:
                 part.set_pose(frame.rot, frame.origin + frame.rot @ joint)
 
     def articulated_pose(self, i: int, opening: float) -> tuple[np.ndarray, np.ndarray]:
-        a, part, rot, joint, handle, turn = self.articulated_parts[i]
+        a, _part, rot, joint, _handle, turn = self.articulated_parts[i]
         if a.kind == "revolute":
             return rot @ rot_z(turn * opening), joint
         return rot, joint + rot @ np.array([0.0, opening, 0.0])
 
     def articulated_handle_scene(self, i: int, opening: float) -> np.ndarray:
-        a, part, rot, joint, handle, turn = self.articulated_parts[i]
+        _a, _part, _rot, _joint, handle, _turn = self.articulated_parts[i]
         r, t = self.articulated_pose(i, opening)
         return r @ handle + t
 
     def articulated_axis_scene(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """(point, direction) of the joint axis in the scene: revolute = the hinge line (direction such that
         a positive rotation opens), prismatic = the pull direction through the closed front's centre."""
-        a, part, rot, joint, handle, turn = self.articulated_parts[i]
+        a, _part, rot, joint, _handle, turn = self.articulated_parts[i]
         if a.kind == "revolute":
             return joint + np.array([0.0, 0.0, a.part_size_mm[2] / 2]), np.array([0.0, 0.0, turn])
         return (joint + rot @ np.array([0.0, -a.part_size_mm[1] / 2, a.part_size_mm[2] / 2]),

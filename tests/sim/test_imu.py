@@ -84,10 +84,10 @@ def test_noisy_imu_stays_within_its_noise_model():
     src = ImuSource(traj, MOUNT, model, MagneticSpec(), np.random.default_rng(4))
     t = np.arange(0.0, traj.t1, 1.0 / RATE)
     samples = [src.sample(float(x)) for x in t]
-    accel = np.array([s[0] for s in samples])
+    np.array([s[0] for s in samples])
     gyro = np.array([s[1] for s in samples])
     poses = traj.evaluate(t)
-    f, w, pos_mm, r_wi = imu_truth(poses, MOUNT)
+    f, _w, pos_mm, r_wi = imu_truth(poses, MOUNT)
     # take out what a calibration removes (turn-on bias, scale and misalignment) and check the rest
     gyro_c = np.linalg.solve(src.gyro_matrix, (gyro - src.gyro_bias0).T).T
     rots, _ = integrate(f, gyro_c, 1.0 / RATE, r_wi[0], pos_mm[0] / 1000.0, np.zeros(3))

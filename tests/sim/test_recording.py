@@ -54,9 +54,9 @@ def test_recording_opens_with_the_plain_mcap_reader(tmp_path):
         assert n == sum(counts.values())
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     gt = json.loads(meta["headrig.ground_truth"]["json"])
-    room = [m for m in gt["models"] if m["mode"] == "room"][0]
+    room = next(m for m in gt["models"] if m["mode"] == "room")
     assert room["size_mm"] == [4000.0, 3000.0]
-    table = [m for m in gt["models"] if m["mode"] == "table"][0]
+    table = next(m for m in gt["models"] if m["mode"] == "table")
     assert table["center_mm"] == [0.0, 800.0]  # world = scene − start
     assert gt["world_from_scene"]["translation_mm"] == [-2000.0, -1500.0, 0.0]
     assert gt["session"]["segments"][0]["mode"] == "room"
