@@ -673,7 +673,7 @@ def check_layout(scene: Scene) -> None:
             if size[2] > h:
                 raise ConfigError(f"{where}: height {size[2]} is taller than the room ({h})")
             spans[item.wall].append((item.offset_mm, item.offset_mm + size[0], f"[[{kind}]] #{i + 1}"))
-    for wall, wall_spans in spans.wall_spans():
+    for wall, wall_spans in spans.items():
         wall_spans.sort()
         for (a0, a1, n0), (b0, _b1, n1) in itertools.pairwise(wall_spans):
             if b0 < a1 - 1e-6:
