@@ -34,6 +34,8 @@ COMMANDS: dict[str, str] = {
     "decode": "headrig.cli.decode",
     "batch": "headrig.cli.batch",
     "calibrate": "headrig.cli.calibrate",
+    "simulate": "headrig.sim.cli_simulate",
+    "demo": "headrig.sim.cli_demo",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
@@ -43,6 +45,7 @@ DECODERS: dict[str, str] = {}
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
     "stereo": "headrig.benchmarks.stereo:run",
+    "sim": "headrig.sim.bench:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
