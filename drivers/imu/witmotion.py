@@ -199,6 +199,8 @@ class WitmotionAssembler:
     def add(self, frame_type: int, data: bytes) -> list[WitmotionSample]:
         out: list[WitmotionSample] = []
         if self._types and frame_type <= self._types[-1]:
+            if self._types[0] <= frame_type:
+                self._started_at_boundary = True  # it began with the type that begins bursts
             out.append(self._flush())
         values = decode_frame_values(frame_type, data, self.mag_uT_per_lsb)
         if "temperature_c" in values and "temperature_c" in self._values:
