@@ -20,6 +20,8 @@ if TYPE_CHECKING:
 #: device kind -> Device subclass (see headrig.device.Device)
 DEVICE_KINDS: dict[str, str] = {
     "pattern": "headrig.testsource:PatternDevice",
+    "imu": "headrig.drivers.imu.device:ImuDevice",
+    "remote": "headrig.drivers.remote.device:RemoteDevice",
 }
 
 #: subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int`` (and a docstring = help)

@@ -1,0 +1,1 @@
+"""pyserial URL handlers of the IMU twins (registered by :mod:`headrig.drivers.imu.transport`)."""
