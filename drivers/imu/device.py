@@ -22,12 +22,13 @@ import time
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
+from headrig.drivers.imu import witmotion, xsens
+from headrig.drivers.imu.transport import SerialTransport
+
 from headrig.bus import Bus
 from headrig.clock import CounterUnwrapper, OffsetDriftEstimator, monotonic_ns
 from headrig.config import DeviceConfig
 from headrig.device import Device
-from headrig.drivers.imu import witmotion, xsens
-from headrig.drivers.imu.transport import SerialTransport
 from headrig.errors import ConfigError, DeviceOpenError, ProtocolError, UnsupportedDeviceError
 from headrig.messages import ImuSample, MagneticField, TimeSync
 

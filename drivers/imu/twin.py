@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
+from headrig.drivers.imu import witmotion, xsens
 from scipy.spatial.transform import Rotation
 
-from headrig.drivers.imu import witmotion, xsens
 from headrig.errors import ConfigError
 
 Vec3 = tuple[float, float, float]

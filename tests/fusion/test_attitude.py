@@ -9,8 +9,6 @@ from pathlib import Path
 import imufusion
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
 from headrig.fusion.attitude import (
     GRAVITY_MPS2,
     AttitudeEstimator,
@@ -19,6 +17,8 @@ from headrig.fusion.attitude import (
     find_static_window,
 )
 from headrig.fusion.attitude_metrics import score_attitude
+from scipy.spatial.transform import Rotation
+
 from headrig.messages import ImuSample, MagneticField
 
 XIO = Path(__file__).resolve().parents[1] / "data" / "imu" / "xio_fusion_sensor_data.csv.gz"

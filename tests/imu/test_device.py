@@ -6,12 +6,12 @@ import time
 
 import numpy as np
 import pytest
-
-from headrig.bus import Bus
-from headrig.config import DeviceConfig, parse_rig
 from headrig.drivers.imu import twin as imutwin
 from headrig.drivers.imu import xsens
 from headrig.drivers.imu.device import ImuDevice, ImuOptions
+
+from headrig.bus import Bus
+from headrig.config import DeviceConfig, parse_rig
 from headrig.errors import DeviceOpenError, UnsupportedDeviceError
 from headrig.messages import ImuSample, MagneticField, RawBytes
 

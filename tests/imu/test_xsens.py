@@ -9,10 +9,10 @@ import struct
 from pathlib import Path
 
 import pytest
+from headrig.drivers.imu import xsens
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from headrig.drivers.imu import xsens
 from headrig.errors import ProtocolError
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "imu"
@@ -204,8 +204,8 @@ def test_malformed_items_raise_protocol_errors() -> None:
 
 
 def test_command_builders_match_the_documented_bytes() -> None:
-    assert xsens.GOTO_CONFIG == bytes.fromhex("FAFF3000D1")
-    assert xsens.GOTO_MEASUREMENT == bytes.fromhex("FAFF1000F1")
+    assert bytes.fromhex("FAFF3000D1") == xsens.GOTO_CONFIG
+    assert bytes.fromhex("FAFF1000F1") == xsens.GOTO_MEASUREMENT
     items = [(0x1020, 0xFFFF), (0x1060, 0xFFFF), (0x2010, 400), (0x4020, 400), (0x4010, 400), (0x4030, 400),
              (0x8020, 400), (0x8030, 400), (0xC020, 100), (0x0810, 10), (0x3010, 50), (0xE020, 0xFFFF)]
     documented = next(r.split("\t")[4] for r in FRAMES_TSV.read_text().splitlines()

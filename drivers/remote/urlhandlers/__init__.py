@@ -1,0 +1,1 @@
+"""pyserial URL handler of the simulated remote (registered by :mod:`headrig.drivers.imu.transport`)."""
