@@ -319,7 +319,7 @@ class AttitudeEstimator:
             gyro_dps = gyro_dps - self._bias.get_offset()
         accel_g = accel_mps2 / GRAVITY_MPS2
         use_mag = mag_uT is not None and s.use_magnetometer
-        if use_mag:
+        if mag_uT is not None and s.use_magnetometer:
             self._ahrs.update(gyro_dps, accel_g, mag_uT)
         else:
             self._ahrs.update_no_magnetometer(gyro_dps, accel_g)

@@ -22,13 +22,12 @@ import time
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
-from headrig.drivers.imu import witmotion, xsens
-from headrig.drivers.imu.transport import SerialTransport
-
 from headrig.bus import Bus
 from headrig.clock import CounterUnwrapper, OffsetDriftEstimator, monotonic_ns
 from headrig.config import DeviceConfig
 from headrig.device import Device
+from headrig.drivers.imu import witmotion, xsens
+from headrig.drivers.imu.transport import SerialTransport
 from headrig.errors import ConfigError, DeviceOpenError, ProtocolError, UnsupportedDeviceError
 from headrig.messages import ImuSample, MagneticField, TimeSync
 
@@ -180,7 +179,7 @@ class ImuDecoder:
             if s.quaternion_wxyz is not None:
                 orientation = _to_enu(xsens.quaternion_xyzw(s.quaternion_wxyz), s.coordinates)
             out.append(ImuReading(device_ns, counter if counter is not None else self._seq, s.accel_mps2,
-                                  s.gyro_radps, mag, orientation))  # type: ignore[arg-type]
+                                  s.gyro_radps, mag, orientation))
         return out
 
     def _from_witmotion(self, samples: list[witmotion.WitmotionSample]) -> list[ImuReading]:

@@ -8,6 +8,8 @@ USB-serial adapters add latency: FTDI's default latency timer is 16 ms
 
 from __future__ import annotations
 
+import contextlib
+
 import serial
 
 from headrig.clock import now_ns
@@ -75,10 +77,8 @@ class SerialTransport:
     def close(self) -> None:
         port, self._port = self._port, None
         if port is not None:
-            try:
+            with contextlib.suppress(Exception):  # closing a vanished port must not raise
                 port.close()
-            except Exception:  # closing a vanished port must not raise
-                pass
 
     def _require(self) -> serial.SerialBase:
         if self._port is None:

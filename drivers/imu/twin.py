@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
-from headrig.drivers.imu import witmotion, xsens
 from scipy.spatial.transform import Rotation
 
+from headrig.drivers.imu import witmotion, xsens
 from headrig.errors import ConfigError
 
 Vec3 = tuple[float, float, float]
@@ -71,9 +71,9 @@ def trajectory_source(orientation_at: Callable[[float], Rotation],
         r1 = orientation_at(t + dt)
         omega = (r0.inv() * r1).as_rotvec() / dt + bias + rng.normal(0.0, noise_gyro_radps, 3)
         lin = np.zeros(3) if linear_accel_at is None else np.asarray(linear_accel_at(t), dtype=float)
-        acc = r0.inv().apply(lin + [0.0, 0.0, GRAVITY_MPS2]) + rng.normal(0.0, noise_accel_mps2, 3)
+        acc = r0.inv().apply(lin + np.array([0.0, 0.0, GRAVITY_MPS2])) + rng.normal(0.0, noise_accel_mps2, 3)
         mag = None if field is None else r0.inv().apply(field) + rng.normal(0.0, noise_mag_uT, 3)
-        return (tuple(acc), tuple(omega), None if mag is None else tuple(mag))  # type: ignore[return-value]
+        return (_vec(acc), _vec(omega), None if mag is None else _vec(mag))
 
     return source
 

@@ -41,10 +41,12 @@ class TwinSerial(SerialBase):
         self._twin: StreamTwin | None = None
         self._rx = bytearray()
         self._lock = threading.Lock()
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        super().__init__(*args, **kwargs)
 
     def make_twin(self, url: str) -> StreamTwin:
         raise NotImplementedError
+
+    is_open: bool
 
     def open(self) -> None:
         if self.is_open:
@@ -98,7 +100,7 @@ class TwinSerial(SerialBase):
             del self._rx[:size]
         return out
 
-    def write(self, data: bytes) -> int:  # type: ignore[override]
+    def write(self, data: bytes) -> int:
         if not self.is_open or self._twin is None:
             raise PortNotOpenError()
         payload = bytes(data)

@@ -23,7 +23,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 from headrig.drivers.imu.framing import Frame, StreamFramer
-
 from headrig.errors import ProtocolError
 
 PREAMBLE = 0xFA

@@ -21,13 +21,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
-from headrig.drivers.remote import protocol
-from headrig.drivers.remote.twin import twin_from_url
-
 from headrig.bus import Bus
 from headrig.clock import monotonic_ns, now_ns
 from headrig.config import DeviceConfig
 from headrig.device import Device
+from headrig.drivers.remote import protocol
+from headrig.drivers.remote.twin import twin_from_url
 from headrig.errors import ConfigError, DeviceOpenError
 from headrig.messages import RemoteEvent
 
@@ -142,8 +141,8 @@ class RemoteDevice(Device):
         for info in chosen:
             self._streams[info.path] = _Stream(opts.layout)
         keys = set().union(*(set(d.keys) for d in chosen))
-        wanted = [c for c in self._select_codes if c in keys]
-        self._button_codes = tuple(dict.fromkeys(wanted))
+        # the buttons reported (and recorded as Joy) = the wanted keys this remote has, in option order
+        self._button_codes = tuple(dict.fromkeys(c for c in self._select_codes if c in keys))
         self.device_names = [f"{d.path} {d.name!r}" for d in chosen]
 
     def poll(self) -> None:
@@ -169,8 +168,8 @@ class RemoteDevice(Device):
                 down = self._evdev.keys_down() if self._evdev is not None else sorted(stream.tracker.state)
                 changes = stream.tracker.resync(down, decoded.event.time_ns)
             for change in changes:
-                if change.code not in self._button_codes and change.code not in self._select_codes:
-                    continue  # e.g. a key of a combo node nobody mapped
+                if change.code not in self._button_codes:
+                    continue  # a key outside the remote's button list (e.g. of a combo node): not ours
                 if not self._debouncer.accept(change):
                     continue
                 self._publish(change, change.time_ns + offset, arrival_ns, stream.tracker.state)
@@ -182,7 +181,8 @@ class RemoteDevice(Device):
         buttons = tuple(1 if c in down else 0 for c in self._button_codes)
         self.emit(opts.topic, RemoteEvent(
             stamp_ns=stamp_ns, key_code=change.code, key_name=change.name, value=change.value, seq=self._seq,
-            device=self.name, button_names=names, buttons=buttons), arrival_ns)
+            device=self.name, button_names=names, buttons=buttons, button_codes=self._button_codes),
+            arrival_ns)
 
     def close(self) -> None:
         if self._transport is not None:

@@ -8,6 +8,7 @@ no wrapper for it), so a wall-clock step cannot reorder presses; the driver maps
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import os
@@ -154,21 +155,15 @@ class EvdevSource:
     def keys_down(self) -> list[int]:
         down: set[int] = set()
         for d in self._devices:
-            try:
+            with contextlib.suppress(OSError):
                 down.update(d.active_keys())
-            except OSError:
-                pass
         return sorted(down)
 
     def close(self) -> None:
         for dev in self._devices:
-            try:
-                if self.grab:
+            if self.grab:
+                with contextlib.suppress(OSError):
                     dev.ungrab()
-            except OSError:
-                pass
-            try:
+            with contextlib.suppress(OSError):
                 dev.close()
-            except OSError:
-                pass
         self._devices = []

@@ -19,7 +19,6 @@ from collections.abc import Iterable, Sequence
 from urllib.parse import parse_qs, urlsplit
 
 from headrig.drivers.remote import protocol
-
 from headrig.errors import ConfigError
 
 ScriptEntry = tuple[int, str, int]
@@ -161,4 +160,4 @@ def twin_from_url(url: str) -> RemoteTwin:
     layout = q.get("layout", "64")
     if layout not in ("64", "32"):
         raise ConfigError(f"{url}: layout must be 64 or 32, found {layout!r}")
-    return RemoteTwin(script, keys, layout=layout)  # type: ignore[arg-type]
+    return RemoteTwin(script, keys, layout="32" if layout == "32" else "64")

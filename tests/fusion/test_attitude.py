@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import gzip
 import math
+import os
 from pathlib import Path
 
 import imufusion
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
+
 from headrig.fusion.attitude import (
     GRAVITY_MPS2,
     AttitudeEstimator,
@@ -17,11 +20,11 @@ from headrig.fusion.attitude import (
     find_static_window,
 )
 from headrig.fusion.attitude_metrics import score_attitude
-from scipy.spatial.transform import Rotation
-
 from headrig.messages import ImuSample, MagneticField
 
 XIO = Path(__file__).resolve().parents[1] / "data" / "imu" / "xio_fusion_sensor_data.csv.gz"
+REPO = Path(__file__).resolve().parents[2]
+SHARED_DATA = Path(os.environ.get("HEADRIG_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
 # --------------------------------------------------------------------------- EuRoC V1_01_easy
@@ -42,8 +45,11 @@ def load_euroc(shared: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
 
 
 @pytest.fixture(scope="module")
-def euroc_score(shared_data: Path) -> dict[str, float]:
-    t, acc, gyr, tg, truth = load_euroc(shared_data)
+def euroc_score() -> dict[str, float]:
+    # module scope: the 145 s run is shared by three tests (the conftest fixture is per test)
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"real recordings not available: {SHARED_DATA} does not exist (set HEADRIG_SHARED_DATA)")
+    t, acc, gyr, tg, truth = load_euroc(SHARED_DATA)
     track = estimate_attitude(t, acc, gyr, None, AttitudeSettings())
     assert track.seed is not None and track.seed.end_ns - t[0] < 3e9, "the static start must be found"
     # the ground truth runs at 20 Hz on stamps of the 200 Hz IMU clock (rounded in the file by < 1 µs)

@@ -6,9 +6,10 @@ import math
 import random
 
 import pytest
-from headrig.drivers.imu import witmotion as wm
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from headrig.drivers.imu import witmotion as wm
 
 # A frame written out by hand from the vendor's layout: acceleration (1 g on z), temperature 25.00 °C.
 # 55 51 | 00 00 | 00 00 | 00 08 (2048 counts = 16 g * 2048/32768 = 1 g) | C4 09 (2500) | sum

@@ -9,10 +9,10 @@ import struct
 from pathlib import Path
 
 import pytest
-from headrig.drivers.imu import xsens
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from headrig.drivers.imu import xsens
 from headrig.errors import ProtocolError
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "imu"

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from headrig.drivers.imu.twin import twin_from_url
-from headrig.drivers.imu.twin_port import StreamTwin, TwinSerial
 from serial.serialutil import SerialException
 
+from headrig.drivers.imu.twin import twin_from_url
+from headrig.drivers.imu.twin_port import StreamTwin, TwinSerial
 from headrig.errors import ConfigError
 
 

@@ -3,10 +3,10 @@
 
 from __future__ import annotations
 
-from headrig.drivers.imu.twin_port import StreamTwin, TwinSerial
-from headrig.drivers.remote.twin import twin_from_url
 from serial.serialutil import SerialException
 
+from headrig.drivers.imu.twin_port import StreamTwin, TwinSerial
+from headrig.drivers.remote.twin import twin_from_url
 from headrig.errors import ConfigError
 
 

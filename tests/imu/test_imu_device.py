@@ -6,12 +6,12 @@ import time
 
 import numpy as np
 import pytest
-from headrig.drivers.imu import twin as imutwin
-from headrig.drivers.imu import xsens
-from headrig.drivers.imu.device import ImuDevice, ImuOptions
 
 from headrig.bus import Bus
 from headrig.config import DeviceConfig, parse_rig
+from headrig.drivers.imu import twin as imutwin
+from headrig.drivers.imu import xsens
+from headrig.drivers.imu.device import ImuDevice, ImuOptions
 from headrig.errors import DeviceOpenError, UnsupportedDeviceError
 from headrig.messages import ImuSample, MagneticField, RawBytes
 
@@ -102,7 +102,7 @@ def test_a_device_that_does_not_answer_fails_to_open_with_a_clear_error() -> Non
     url = imutwin.register_twin("mute", imutwin.ImuTwin("witmotion", 125.0))
     dev = ImuDevice(DeviceConfig(name="mute", kind="imu", url=url,
                                  options={"protocol": "xsens", "command_timeout_s": 0.2}), Bus())
-    with pytest.raises(DeviceOpenError, match="no GoToConfig acknowledgement.*Xsens MTi at 115200"):
+    with pytest.raises(DeviceOpenError, match=r"no GoToConfig acknowledgement.*Xsens MTi at 115200"):
         dev.open()
     dev.close()
     imutwin.unregister_twin("mute")

@@ -6,13 +6,13 @@ import sys
 import time
 
 import pytest
-from headrig.drivers.remote import evdev_backend, protocol
-from headrig.drivers.remote import twin as evtwin
-from headrig.drivers.remote.device import RemoteDevice
 
 from headrig.bus import Bus
 from headrig.clock import monotonic_ns, now_ns
 from headrig.config import DeviceConfig, parse_rig
+from headrig.drivers.remote import evdev_backend, protocol
+from headrig.drivers.remote import twin as evtwin
+from headrig.drivers.remote.device import RemoteDevice
 from headrig.errors import ConfigError, DeviceOpenError
 from headrig.messages import RawBytes, RemoteEvent
 

@@ -6,10 +6,11 @@ import random
 import struct
 
 import pytest
-from headrig.drivers.remote import protocol as p
-from headrig.drivers.remote.keycodes import KEY_CODES
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from headrig.drivers.remote import protocol as p
+from headrig.drivers.remote.keycodes import KEY_CODES
 
 T0 = 1_700_000_123_456_789_000
 
