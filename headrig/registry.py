@@ -33,14 +33,21 @@ COMMANDS: dict[str, str] = {
     "salvage": "headrig.cli.salvage",
     "bench": "headrig.cli.bench",
     "decode": "headrig.cli.decode",
+    "capture": "headrig.capture",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
-DECODERS: dict[str, str] = {}
+DECODERS: dict[str, str] = {
+    "xsens": "headrig.drivers.imu.cli:decode_xsens",
+    "witmotion": "headrig.drivers.imu.cli:decode_witmotion",
+    "evdev": "headrig.drivers.remote.cli:decode_evdev",
+    "evdev32": "headrig.drivers.remote.cli:decode_evdev32",
+}
 
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "imu": "headrig.benchmarks.imu:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)

@@ -54,6 +54,11 @@ class SerialTransport:
         try:
             waiting = port.in_waiting
             data = port.read(min(max(1, waiting), max_bytes))
+            if not waiting and data:
+                # woke up on the first byte of a burst: take the rest of what has arrived with it
+                more = port.in_waiting
+                if more:
+                    data += port.read(min(more, max_bytes - len(data)))
         except (serial.SerialException, OSError) as exc:
             raise DeviceDisconnectedError(f"serial port {self.url!r}: {exc}") from exc
         return bytes(data), now_ns()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from headrig.drivers.imu.framing import StreamFramer
 
@@ -98,6 +98,8 @@ class WitmotionSample:
     device_time_ms: int | None = None
     frame_types: tuple[int, ...] = ()
     mag_raw: tuple[int, int, int] | None = None
+    #: stream offset of the burst's first frame (not part of equality)
+    offset: int = field(default=-1, compare=False)
 
 
 _DAYS_BEFORE_MONTH = (0, 31, 59, 90, 120, 151, 181, 212, 243, 273, 304, 334)
@@ -195,8 +197,9 @@ class WitmotionAssembler:
         self._types: list[int] = []
         self._closing_type: int | None = None
         self._started_at_boundary = False
+        self._group_offset = -1
 
-    def add(self, frame_type: int, data: bytes) -> list[WitmotionSample]:
+    def add(self, frame_type: int, data: bytes, offset: int = -1) -> list[WitmotionSample]:
         out: list[WitmotionSample] = []
         if self._types and frame_type <= self._types[-1]:
             if self._types[0] <= frame_type:
@@ -206,6 +209,8 @@ class WitmotionAssembler:
         if "temperature_c" in values and "temperature_c" in self._values:
             values.pop("temperature_c")  # keep the accelerometer's, the first in a burst
         self._values.update(values)
+        if not self._types:
+            self._group_offset = offset
         self._types.append(frame_type)
         if frame_type == self._closing_type:
             out.append(self._flush())
@@ -218,7 +223,8 @@ class WitmotionAssembler:
 
     def _flush(self) -> WitmotionSample:
         self._learn()
-        sample = WitmotionSample(**self._values, frame_types=tuple(self._types))  # type: ignore[arg-type]
+        sample = WitmotionSample(**self._values, frame_types=tuple(self._types),  # type: ignore[arg-type]
+                                 offset=self._group_offset)
         self._values = {}
         self._types = []
         self._started_at_boundary = True
@@ -284,7 +290,7 @@ class WitmotionDecoder:
         out: list[WitmotionSample] = []
         for frame in frames:
             if frame.valid:
-                out.extend(self.assembler.add(frame.frame_type, frame.data))
+                out.extend(self.assembler.add(frame.frame_type, frame.data, frame.offset))
             else:
                 self.invalid_frames.append(frame)
                 self.assembler.drop_partial()
