@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -44,7 +45,7 @@ def test_capture_then_decode_with_arrival_times(cli, tmp_path: Path) -> None:
     arrivals = [row["arrival_ns"] for row in rows]
     assert arrivals == sorted(arrivals)
     times = [row["device_time_s"] for row in rows if row["valid"]]
-    assert all(abs(b - a - 0.008) < 1e-9 for a, b in zip(times, times[1:]))
+    assert all(abs(b - a - 0.008) < 1e-9 for a, b in itertools.pairwise(times))
 
 
 def test_a_capture_cut_off_keeps_what_it_had(tmp_path: Path) -> None:
