@@ -116,6 +116,9 @@ class Daemon:
             made = factory(self.rig)
             if made is not None:
                 stage, types = made
+                bind = getattr(stage, "bind_daemon", None)
+                if callable(bind):  # e.g. the mode manager's record_toggle / snapshot buttons
+                    bind(self)
                 self.stages.append(BusStage(self.bus, stage, types=types).start())
         from headrig.modeling import ModelingSession
 

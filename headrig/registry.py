@@ -56,11 +56,15 @@ MODELERS: dict[str, str] = {}
 #: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
 #: order: name -> module with ``add_arguments(parser)`` and ``create(args) -> Stage | None`` (None = not
 #: asked for). A stage is what headrig.pipeline.Pipeline runs (``handle(envelope, emit)``, ``close(emit)``).
-REPLAY_STAGES: dict[str, str] = {}
+REPLAY_STAGES: dict[str, str] = {
+    "modes": "headrig.modes",
+}
 
 #: stages the daemon (`headrig run`) runs live on the bus: name -> callable(rig: RigConfig) returning
 #: None (not configured) or (stage, input message types); each runs as a headrig.pipeline.BusStage.
-LIVE_STAGES: dict[str, str] = {}
+LIVE_STAGES: dict[str, str] = {
+    "modes": "headrig.modes:live_stage",
+}
 
 _GROUPS = {
     "headrig.devices": DEVICE_KINDS,
