@@ -33,8 +33,23 @@ from headrig.messages import ImuSample, MagneticField
 
 GRAVITY_MPS2 = 9.80665
 _DEG = 180.0 / math.pi
-#: ENU = Rz(+90°) · NWU (east = -west, north = north)
-_NWU_TO_ENU = Rotation.from_euler("z", 90.0, degrees=True)
+# ENU = Rz(+90°) · NWU (east = -west, north = north)
+
+
+def _yaw_quat_xyzw(yaw_deg: float) -> tuple[float, float, float, float]:
+    half = math.radians(yaw_deg) / 2
+    return (0.0, 0.0, math.sin(half), math.cos(half))
+
+
+def _qmul(a: tuple[float, float, float, float], b: tuple[float, float, float, float]
+          ) -> tuple[float, float, float, float]:
+    """Hamilton product a ⊗ b of (x, y, z, w) quaternions (plain floats: this runs per sample)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
 
 
 @dataclass(frozen=True)
@@ -194,8 +209,8 @@ def seed_from_window(t_ns: np.ndarray, accel_mps2: np.ndarray, gyro_radps: np.nd
             raise ValueError("magnetic field is vertical: no azimuth")
         north /= np.linalg.norm(north)
         decl = math.radians(settings.declination_deg)
-        # true north is the magnetic north turned by the declination (east positive = clockwise)
-        north = math.cos(decl) * north - math.sin(decl) * np.cross(up, north)
+        # an east declination puts magnetic north east of true north: true north is turned west of it
+        north = math.cos(decl) * north + math.sin(decl) * np.cross(up, north)
         east = np.cross(north, up)
         ref_axis = _reference_east(up)  # azimuth of the same reference axis as without a magnetometer
         azimuth = math.degrees(math.atan2(np.dot(ref_axis, east), np.dot(ref_axis, north))) % 360.0
@@ -230,6 +245,7 @@ class AttitudeEstimator:
         self._bias = imufusion.Bias()
         self._last_ns: int | None = None
         self._mag_seen = False
+        self._to_enu_true = _yaw_quat_xyzw(90.0)
         self._configure(self.settings.nominal_rate_hz)
 
     def _configure(self, rate_hz: float) -> None:
@@ -296,12 +312,17 @@ class AttitudeEstimator:
                               seed.accel_norm_mps2, seed.azimuth_deg, seed.orientation_xyzw)
         self.seed = seed
         self._pending = self._pending[i0:]
-        q_nwu = (_NWU_TO_ENU.inv() * Rotation.from_quat(seed.orientation_xyzw)).as_quat()
+        # Fusion works against magnetic north; the seed is against true north (declination applied)
+        to_magnetic = -s.declination_deg if seed.azimuth_deg is not None else 0.0
+        q_nwu = (Rotation.from_euler("z", -90.0 - to_magnetic, degrees=True)
+                 * Rotation.from_quat(seed.orientation_xyzw)).as_quat()
         self._ahrs.set_quaternion(np.array([q_nwu[3], q_nwu[0], q_nwu[1], q_nwu[2]]))
         if not fallback:
             self._ahrs.skip_startup()
         self._bias.set_offset(np.asarray(seed.gyro_bias_radps) * _DEG)
         self._last_ns = None
+        # NWU → ENU, and magnetic → true north when the heading comes from the magnetometer
+        self._to_enu_true = _yaw_quat_xyzw(90.0 - (s.declination_deg if seed.azimuth_deg is not None else 0.0))
         return True
 
     def _step(self, stamp_ns: int, accel_mps2: np.ndarray, gyro_radps: np.ndarray,
@@ -323,17 +344,16 @@ class AttitudeEstimator:
             self._ahrs.update(gyro_dps, accel_g, mag_uT)
         else:
             self._ahrs.update_no_magnetometer(gyro_dps, accel_g)
-        w, x, y, z = (float(v) for v in self._ahrs.get_quaternion())
-        q = (_NWU_TO_ENU * Rotation.from_quat([x, y, z, w])).as_quat()
-        if s.declination_deg and use_mag:
-            q = (Rotation.from_euler("z", -s.declination_deg, degrees=True) * Rotation.from_quat(q)).as_quat()
+        w, x, y, z = self._ahrs.get_quaternion().tolist()
+        norm = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+        q = _qmul(self._to_enu_true, (x / norm, y / norm, z / norm, w / norm))
         states = self._ahrs.get_internal_states()
         flags = self._ahrs.get_flags()
-        bias = self._bias.get_offset() / _DEG
+        bx, by, bz = self._bias.get_offset().tolist()
         out = Orientation(
             stamp_ns=stamp_ns,
-            orientation_xyzw=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
-            gyro_bias_radps=(float(bias[0]), float(bias[1]), float(bias[2])),
+            orientation_xyzw=q,
+            gyro_bias_radps=(bx / _DEG, by / _DEG, bz / _DEG),
             heading_from_magnetometer=use_mag,
             accelerometer_ignored=bool(states.accelerometer_ignored),
             magnetometer_ignored=bool(states.magnetometer_ignored) if use_mag else False,

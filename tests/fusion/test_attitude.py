@@ -201,6 +201,15 @@ def test_a_flat_imu_facing_north_has_yaw_90_in_enu() -> None:
     assert track.seed is not None and track.seed.azimuth_deg == pytest.approx(0.0, abs=0.2)
 
 
+def test_declination_turns_magnetic_into_true_north() -> None:
+    # flat, x axis at magnetic north; 10° east declination: x points 10° east of true north (yaw 80°)
+    t, acc, gyr, mag = still(Rotation.from_euler("z", 90, degrees=True))
+    track = estimate_attitude(t, acc, gyr, mag, AttitudeSettings(declination_deg=10.0))
+    assert track.rotations()[-1].as_euler("ZYX", degrees=True)[0] == pytest.approx(80.0, abs=0.2)
+    assert track.rotations()[0].as_euler("ZYX", degrees=True)[0] == pytest.approx(80.0, abs=0.2)
+    assert track.seed is not None and track.seed.azimuth_deg == pytest.approx(10.0, abs=0.2)
+
+
 def test_a_turn_is_followed_and_streaming_equals_batch() -> None:
     rate = 200.0
     t, acc, gyr, _ = still(Rotation.identity(), seconds=2.0, rate=rate)
