@@ -99,7 +99,7 @@ def run(argv: list[str]) -> dict[str, Any]:
 
     def figures(rates: tuple[float, float], unit: str = "samples") -> dict[str, float]:
         cpu, wall = rates
-        out = {f"{unit}_per_cpu_s": round(cpu), f"{unit}_per_wall_s": round(wall)}
+        out: dict[str, float] = {f"{unit}_per_cpu_s": round(cpu), f"{unit}_per_wall_s": round(wall)}
         if unit == "samples":
             out["us_per_sample_cpu"] = round(1e6 / cpu, 2)
             out["x_realtime_125hz"] = round(cpu / RIG_RATE_HZ, 1)
