@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -111,3 +112,28 @@ def test_a_device_that_does_not_answer_fails_to_open_with_a_clear_error() -> Non
 def test_options_validate() -> None:
     with pytest.raises(ValueError, match="rate_hz"):
         ImuOptions(rate_hz=0)
+
+
+def test_device_counters_unwrap_across_their_wrap() -> None:
+    from headrig.drivers.imu.device import ImuDecoder
+
+    twin = imutwin.ImuTwin("xsens", 125.0, imutwin.static_source(), packet_counter_start=65530,
+                           sample_time_fine_start=(1 << 32) - 250)
+    dec = ImuDecoder("xsens", 125.0)
+    readings = [r for _, raw in twin.encode_range(0, 20) for r in dec.feed(raw)]
+    times = [r.device_time_ns for r in readings]
+    assert len(readings) == 20 and dec.dropped_samples == 0
+    assert all(b - a == 8_000_000 for a, b in itertools.pairwise(times))
+    assert [r.seq for r in readings] == list(range(65530, 65550))
+
+
+def test_lost_packets_are_counted_from_the_packet_counter() -> None:
+    from headrig.drivers.imu.device import ImuDecoder
+
+    twin = imutwin.ImuTwin("xsens", 125.0)
+    dec = ImuDecoder("xsens", 125.0)
+    packets = twin.encode_range(0, 30)
+    for k, (_, raw) in enumerate(packets):
+        if k not in (10, 11, 20):
+            dec.feed(raw)
+    assert dec.dropped_samples == 3
