@@ -54,7 +54,7 @@ def fake_evdev(monkeypatch: pytest.MonkeyPatch):
     pipes = {}
     letters = [protocol.key_code(f"KEY_{c}") for c in "ABCDEFGHIJKLMNOPQRSTUVWXYZ"]
     specs = {
-        "/dev/input/event0": {"name": "AT Translated Set 2 keyboard", "keys": letters + [28, 115]},
+        "/dev/input/event0": {"name": "AT Translated Set 2 keyboard", "keys": [*letters, 28, 115]},
         "/dev/input/event4": {"name": "AB Shutter3 Consumer Control", "keys": [115, 114], "uniq": "2a:07"},
         "/dev/input/event5": {"name": "AB Shutter3 Keyboard", "keys": [28], "uniq": "2a:07"},
     }
