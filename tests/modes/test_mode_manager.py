@@ -219,3 +219,15 @@ def test_daemon_with_a_simulated_remote_switches_records_and_snapshots(tmp_path:
     imu = [e for e in read_log(snap, ["/imu/data"])]
     assert len(imu) > 30
     assert (imu[-1].log_time_ns - imu[0].log_time_ns) / S <= 0.51
+
+
+def test_headrig_replay_derives_modes_from_remote_presses(cli, tmp_path: Path) -> None:
+    log_path = write_log(tmp_path / "foreign.mcap", session_log())
+    rig = tmp_path / "rig.toml"
+    rig.write_text('[modes]\nbuttons = { KEY_VOLUMEUP = "room", KEY_ENTER = "table", BTN_A = "door", '
+                   'KEY_ESC = "idle" }\n')
+    out = tmp_path / "out.mcap"
+    r = cli("replay", log_path, "--modes-from-remote", rig, "--record", out, "--no-progress")
+    assert r.code == 0, r
+    modes = [e.message for e in read_log(out, ["/headrig/mode"])]
+    assert [m.mode for m in modes] == [m for _, m, _ in EXPECTED]
