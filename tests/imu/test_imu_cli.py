@@ -79,3 +79,22 @@ def test_offline_stream_decodes_back_through_the_real_decoder(cli, tmp_path: Pat
     rows = [json.loads(line) for line in r.out.splitlines()]
     assert len(rows) == 125 and all(row["valid"] for row in rows)
     assert [row["device_time_s"] for row in rows] == [round(t / 1e9, 4) for t, _ in packets]
+
+
+def test_decode_reads_the_raw_topic_of_a_recording(cli, tmp_path: Path) -> None:
+    from headrig.bus import Envelope
+    from headrig.messages import RawBytes
+    from headrig.recorder import write_log
+
+    packets = imutwin.encode_imu_stream("xsens", imutwin.static_source(), 0.4, 125.0)
+    t0 = 1_760_000_000_000_000_000
+    envs = [Envelope("/raw/imu", RawBytes(t0 + t, "imu", raw, i + 1), t0 + t) for i, (t, raw) in enumerate(packets)]
+    envs.append(Envelope("/raw/imu/tx", RawBytes(t0, "imu", b"\xfa\xff\x30\x00\xd1", 1, "tx"), t0))
+    path = write_log(tmp_path / "run.mcap", sorted(envs, key=lambda e: e.log_time_ns))
+    r = cli("decode", "xsens", path, "--json")
+    assert r.code == 0, r
+    rows = [json.loads(line) for line in r.out.splitlines()]
+    assert len(rows) == 50 and all(row["valid"] and row["message"] == "MTData2" for row in rows)
+    assert [row["arrival_ns"] for row in rows] == [t0 + t for t, _ in packets]
+    r = cli("decode", "xsens", path, "--topic", "/raw/nope")
+    assert r.code == 1 and "no topic '/raw/nope'" in r.err
