@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 from headrig.bus import Bus
-from headrig.clock import CounterUnwrapper, OffsetDriftEstimator, monotonic_ns
+from headrig.clock import CounterUnwrapper, OffsetDriftEstimator, monotonic_ns, now_ns
 from headrig.config import DeviceConfig
 from headrig.device import Device
 from headrig.drivers.imu import witmotion, xsens
@@ -242,7 +242,7 @@ class ImuDevice(Device):
             if opts.protocol == "xsens":
                 self._configure_xsens()
             else:
-                for command in witmotion.set_rate_commands(opts.rate_hz):
+                for command in witmotion.configure_commands(opts.rate_hz, opts.with_magnetometer):
                     self._send(command)
                     time.sleep(0.01)
 
@@ -259,8 +259,6 @@ class ImuDevice(Device):
     # ------------------------------------------------------------------ internals
 
     def _send(self, data: bytes) -> None:
-        from headrig.clock import now_ns
-
         self.transport.write(data)
         self.emit_raw(data, now_ns(), direction="tx")
 

@@ -274,8 +274,10 @@ class ImuTwin:
             self._replies += xsens.encode_message(xsens.MID_ERROR, bytes([0x04]))
 
     def _witmotion_command(self, data: bytes, mono_ns: int) -> None:
-        # FF AA reg lo hi; only the rate register changes what the twin does
+        # FF AA reg lo hi: the rate register and the field frame's bit of RSW change what the twin sends
         for i in range(len(data) - 4):
+            if data[i] == 0xFF and data[i + 1] == 0xAA and data[i + 2] == witmotion.REG_RSW:
+                self.with_mag = bool(data[i + 3] & (1 << (witmotion.TYPE_MAG - witmotion.TYPE_TIME)))
             if data[i] == 0xFF and data[i + 1] == 0xAA and data[i + 2] == witmotion.REG_RATE:
                 code = data[i + 3]
                 rate = next((r for r, c in witmotion.RATE_CODES.items() if c == code), None)

@@ -313,6 +313,13 @@ def write_register(register: int, value: int) -> bytes:
     return struct.pack("<BBBH", 0xFF, 0xAA, register, value & 0xFFFF)
 
 
+def configure_commands(rate_hz: float, with_mag: bool = True) -> list[bytes]:
+    """Unlock, choose the frames (time, acceleration, angular rate, field), set the rate, save."""
+    types = [TYPE_TIME, TYPE_ACCEL, TYPE_GYRO] + ([TYPE_MAG] if with_mag else [])
+    rate = set_rate_commands(rate_hz)
+    return [UNLOCK, write_register(REG_RSW, output_content_register(types)), *rate[1:]]
+
+
 def set_rate_commands(rate_hz: float) -> list[bytes]:
     """Unlock, set the output rate, save. Raises ValueError for a rate the family does not offer."""
     code = next((c for r, c in RATE_CODES.items() if abs(r - rate_hz) < 1e-9), None)

@@ -103,6 +103,13 @@ def test_bad_sum_is_reported_invalid_and_its_burst_dropped() -> None:
     assert [x for k, x in enumerate(samples) if k != 3] == [x for k, x in enumerate(clean) if k != 3]
 
 
+def test_configure_commands_choose_frames_and_rate() -> None:
+    cmds = wm.configure_commands(125, with_mag=True)
+    assert cmds[0] == wm.UNLOCK
+    assert cmds[1] == bytes.fromhex("FFAA021700")  # RSW: time, accel, gyro, field = bits 0, 1, 2, 4
+    assert cmds[2] == bytes.fromhex("FFAA030A00") and cmds[3] == bytes.fromhex("FFAA000000")
+
+
 def test_rate_commands() -> None:
     cmds = wm.set_rate_commands(125)
     assert cmds[0] == bytes.fromhex("FFAA6988B5")
