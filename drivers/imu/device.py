@@ -46,7 +46,7 @@ class ImuOptions:
     ``protocol``: ``xsens`` | ``witmotion`` (``nec_tokin_a3u9s`` is refused with advice).
     ``rate_hz``: output rate asked of the device (and the nominal rate for the clock model).
     ``configure``: set the device's outputs on open (Xsens: GoToConfig → SetOutputConfiguration →
-    GoToMeasurement, waiting for each ack; Witmotion: rate register write). ``with_magnetometer``: ask
+    GoToMeasurement, waiting for each ack; Witmotion: output-frame and rate registers). ``with_magnetometer``: ask
     for and publish the field. ``xsens_mag_uT_per_au``: Xsens reports the field normalised to the field at
     its calibration site; set the local field strength (e.g. from the WMM) to publish µT.
     ``witmotion_mag_uT_per_lsb``: the Witmotion field scale (model-dependent). ``topic``: prefix of the
