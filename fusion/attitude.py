@@ -21,6 +21,7 @@ arrays). Both yield quaternions ``(x, y, z, w)`` rotating IMU-frame vectors into
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -244,7 +245,6 @@ class AttitudeEstimator:
         self._ahrs = imufusion.Ahrs()
         self._bias = imufusion.Bias()
         self._last_ns: int | None = None
-        self._mag_seen = False
         self._to_enu_true = _yaw_quat_xyzw(90.0)
         self._configure(self.settings.nominal_rate_hz)
 
@@ -274,8 +274,6 @@ class AttitudeEstimator:
         last = self._pending[-1][0] if self._pending else self._last_ns
         if last is not None and stamp_ns < last:
             raise ValueError(f"IMU samples must come in time order: {stamp_ns} after {last}")
-        if mag_uT is not None:
-            self._mag_seen = True
         if self.seed is None:
             self._pending.append((stamp_ns, accel_mps2, gyro_radps, mag_uT))
             if not self._try_seed():
@@ -392,7 +390,7 @@ def estimate_attitude(stamps_ns: Sequence[int] | np.ndarray, accel_mps2: np.ndar
     settings = settings or AttitudeSettings()
     if len(t) > 1:
         rate = (len(t) - 1) / ((t[-1] - t[0]) / 1e9)
-        settings = _replace_rate(settings, rate)
+        settings = dataclasses.replace(settings, nominal_rate_hz=float(rate))
     est = AttitudeEstimator(settings, keep_history=True)
     for i in range(len(t)):
         est.update_values(int(t[i]), acc[i], gyr[i], None if mag is None else mag[i])
@@ -408,8 +406,3 @@ def estimate_attitude(stamps_ns: Sequence[int] | np.ndarray, accel_mps2: np.ndar
                "magnetometer_ignored": np.array([h.magnetometer_ignored for h in hist], dtype=bool)},
     )
 
-
-def _replace_rate(settings: AttitudeSettings, rate_hz: float) -> AttitudeSettings:
-    import dataclasses
-
-    return dataclasses.replace(settings, nominal_rate_hz=float(rate_hz))

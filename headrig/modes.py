@@ -189,7 +189,7 @@ class ModeManager:
     def _snapshot(self, event: RemoteEvent, envelope: Envelope, emit: Emit | None) -> None:
         hook = self.hooks.on_snapshot
         if hook is None:
-            result = "no snapshot buffer attached"
+            result = "no snapshot writer attached"
             self._note(emit, envelope, LOG_WARN, f"snapshot ({event.key_name}) pressed: {result}")
         else:
             try:
