@@ -142,6 +142,15 @@ def read_raw_chunks(path: str | Path, topic: str | None = None) -> Iterator[RawC
             yield RawChunk(env.message.data, env.log_time_ns, env.topic)
 
 
+def raw_streams(path: str | Path, topic: str | None = None) -> dict[str, list[RawChunk]]:
+    """:func:`read_raw_chunks` grouped by stream (one per ``/raw/<device>`` topic of a recording; a
+    byte file is one stream), each in arrival order: devices' bytes must not be decoded interleaved."""
+    out: dict[str, list[RawChunk]] = {}
+    for chunk in read_raw_chunks(path, topic):
+        out.setdefault(chunk.source, []).append(chunk)
+    return out
+
+
 # --------------------------------------------------------------------------- the command
 
 

@@ -10,7 +10,7 @@ import json
 import sys
 from typing import Any, TextIO
 
-from headrig.capture import RawChunk, read_raw_chunks
+from headrig.capture import RawChunk, raw_streams
 from headrig.drivers.imu import witmotion, xsens
 
 _MID_NAMES = {
@@ -23,11 +23,19 @@ _MID_NAMES = {
 }
 
 
-def _chunks_with_offsets(path: str, topic: str | None) -> list[tuple[int, RawChunk]]:
-    out, offset = [], 0
-    for chunk in read_raw_chunks(path, topic):
-        out.append((offset, chunk))
-        offset += len(chunk.data)
+def _streams(path: str, topic: str | None) -> list[tuple[str | None, list[tuple[int, RawChunk]]]]:
+    """Per stream: (label for the output, [(offset in the stream, chunk)]). The label is the MCAP topic,
+    or None for a byte file."""
+    from headrig.replay import is_mcap
+
+    labelled = is_mcap(path)
+    out = []
+    for source, chunks in raw_streams(path, topic).items():
+        offset, with_offsets = 0, []
+        for chunk in chunks:
+            with_offsets.append((offset, chunk))
+            offset += len(chunk.data)
+        out.append((source if labelled else None, with_offsets))
     return out
 
 
@@ -43,7 +51,10 @@ def _arrival_for(chunks: list[tuple[int, RawChunk]], end_offset: int) -> int | N
     return chunks[lo][1].arrival_ns if chunks else None
 
 
-def _emit(obj: dict[str, Any], as_json: bool, out: TextIO, text: str) -> None:
+def _emit(obj: dict[str, Any], as_json: bool, out: TextIO, text: str, label: str | None = None) -> None:
+    if label is not None:
+        obj = {"topic": label, **obj}
+        text = f"{label} {text}"
     out.write((json.dumps(obj, sort_keys=False) if as_json else text) + "\n")
 
 
@@ -52,7 +63,12 @@ def _r(v: tuple[float, ...] | None, nd: int = 7) -> list[float] | None:
 
 
 def decode_xsens(path: str, as_json: bool = False, out: TextIO = sys.stdout, topic: str | None = None) -> int:
-    chunks = _chunks_with_offsets(path, topic)
+    for label, chunks in _streams(path, topic):
+        _decode_xsens_stream(chunks, label, as_json, out)
+    return 0
+
+
+def _decode_xsens_stream(chunks: list[tuple[int, RawChunk]], label: str | None, as_json: bool, out: TextIO) -> None:
     framer = xsens.XsensFramer()
     messages: list[xsens.XsensMessage] = []
     for _, chunk in chunks:
@@ -69,19 +85,19 @@ def decode_xsens(path: str, as_json: bool = False, out: TextIO = sys.stdout, top
         if not m.valid:
             counts["invalid"] += 1
             obj["error"] = m.error
-            _emit(obj, as_json, out, f"@{m.offset} INVALID {m.error}")
+            _emit(obj, as_json, out, f"@{m.offset} INVALID {m.error}", label)
             continue
         if m.mid != xsens.MID_MTDATA2:
             counts["valid"] += 1
             obj["data_hex"] = m.data.hex()
-            _emit(obj, as_json, out, f"@{m.offset} {obj['message']} ({len(m.data)} bytes) {m.data.hex()}")
+            _emit(obj, as_json, out, f"@{m.offset} {obj['message']} ({len(m.data)} bytes) {m.data.hex()}", label)
             continue
         try:
             s = xsens.decode_mtdata2(m.data)
         except Exception as exc:
             counts["invalid"] += 1
             obj.update(valid=False, error=str(exc))
-            _emit(obj, as_json, out, f"@{m.offset} INVALID {exc}")
+            _emit(obj, as_json, out, f"@{m.offset} INVALID {exc}", label)
             continue
         counts["valid"] += 1
         device_ns = None if s.sample_time_fine is None else fine.unwrap(s.sample_time_fine) * xsens.SAMPLE_TIME_FINE_NS
@@ -98,16 +114,22 @@ def decode_xsens(path: str, as_json: bool = False, out: TextIO = sys.stdout, top
         obj = {k: v for k, v in obj.items() if v is not None and v != []}
         text = (f"@{m.offset} MTData2 #{s.packet_counter} t={obj.get('device_time_s', '-')} s "
                 f"acc={obj.get('accel_mps2')} gyr={obj.get('gyro_radps')} mag={obj.get('mag_au')}")
-        _emit(obj, as_json, out, text)
+        _emit(obj, as_json, out, text, label)
     stats = framer.framer.stats()
-    print(f"xsens: {counts['valid']} valid, {counts['invalid']} invalid messages, {stats['bytes_skipped']} "
+    where = f" on {label}" if label else ""
+    print(f"xsens{where}: {counts['valid']} valid, {counts['invalid']} invalid messages, {stats['bytes_skipped']} "
           f"bytes skipped", file=sys.stderr)
-    return 0
 
 
 def decode_witmotion(path: str, as_json: bool = False, out: TextIO = sys.stdout, topic: str | None = None,
                      mag_uT_per_lsb: float = witmotion.DEFAULT_MAG_UT_PER_LSB) -> int:
-    chunks = _chunks_with_offsets(path, topic)
+    for label, chunks in _streams(path, topic):
+        _decode_witmotion_stream(chunks, label, as_json, out, mag_uT_per_lsb)
+    return 0
+
+
+def _decode_witmotion_stream(chunks: list[tuple[int, RawChunk]], label: str | None, as_json: bool, out: TextIO,
+                             mag_uT_per_lsb: float) -> None:
     framer = witmotion.WitmotionFramer()
     frames: list[witmotion.WitmotionFrame] = []
     for _, chunk in chunks:
@@ -136,13 +158,13 @@ def decode_witmotion(path: str, as_json: bool = False, out: TextIO = sys.stdout,
         obj = {k: v for k, v in obj.items() if v is not None}
         text = (f"@{sample.offset} {'sample' if complete else 'PARTIAL'} t={obj.get('device_time_s', '-')} s "
                 f"acc={obj.get('accel_mps2')} gyr={obj.get('gyro_radps')} mag={obj.get('mag_uT')}")
-        _emit(obj, as_json, out, text)
+        _emit(obj, as_json, out, text, label)
 
     for f in frames:
         if not f.valid:
             counts["invalid"] += 1
             _emit({"offset": f.offset, "valid": False, "error": f.error}, as_json, out,
-                  f"@{f.offset} INVALID {f.error}")
+                  f"@{f.offset} INVALID {f.error}", label)
             assembler.drop_partial()
             continue
         for sample in assembler.add(f.frame_type, f.data, f.offset):
@@ -151,9 +173,9 @@ def decode_witmotion(path: str, as_json: bool = False, out: TextIO = sys.stdout,
     if tail is not None:
         emit_sample(tail)
     stats = framer.framer.stats()
-    print(f"witmotion: {counts['valid']} samples, {counts['invalid']} invalid, {stats['bytes_skipped']} bytes "
+    where = f" on {label}" if label else ""
+    print(f"witmotion{where}: {counts['valid']} samples, {counts['invalid']} invalid, {stats['bytes_skipped']} bytes "
           f"skipped", file=sys.stderr)
-    return 0
 
 
 class _Unwrap:

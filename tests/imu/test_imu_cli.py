@@ -95,6 +95,7 @@ def test_decode_reads_the_raw_topic_of_a_recording(cli, tmp_path: Path) -> None:
     assert r.code == 0, r
     rows = [json.loads(line) for line in r.out.splitlines()]
     assert len(rows) == 50 and all(row["valid"] and row["message"] == "MTData2" for row in rows)
+    assert {row["topic"] for row in rows} == {"/raw/imu"}  # each /raw topic is its own stream
     assert [row["arrival_ns"] for row in rows] == [t0 + t for t, _ in packets]
     r = cli("decode", "xsens", path, "--topic", "/raw/nope")
     assert r.code == 1 and "no topic '/raw/nope'" in r.err
