@@ -137,3 +137,41 @@ def test_lost_packets_are_counted_from_the_packet_counter() -> None:
         if k not in (10, 11, 20):
             dec.feed(raw)
     assert dec.dropped_samples == 3
+
+
+def test_stamps_follow_a_drifting_device_clock_through_usb_jitter() -> None:
+    """Device clock 200 ppm fast, arrivals 1-4 ms late with 16 ms bursts (an FTDI latency timer):
+    stamps land within a fraction of a millisecond of the true sample times."""
+    from headrig.drivers.imu.device import ImuDecoder
+
+    rng = np.random.default_rng(5)
+    twin = imutwin.ImuTwin("xsens", 125.0, imutwin.static_source())
+    bus = Bus()
+    sub = bus.subscribe("t", "/imu/data", maxsize=100000)
+    dev = ImuDevice(DeviceConfig(name="imu", kind="imu", url="imutwin://?protocol=xsens",
+                                 options={"protocol": "xsens"}), bus)
+    dev.decoder = ImuDecoder("xsens", 125.0)
+    t0 = 1_760_000_000_000_000_000
+    truth = {}
+    n = 1250 * 2  # 20 s
+    packets = twin.encode_range(0, n)
+    k = 0
+    while k < n:
+        burst = 2 if rng.random() < 0.3 else 1  # two samples in one read (16 ms apart) now and then
+        chunk = packets[k:k + burst]
+        last_device_ns = chunk[-1][0]
+        true_host = t0 + round(last_device_ns / (1 + 200e-6))
+        arrival = true_host + int(rng.uniform(1e6, 4e6))
+        for dev_ns, _ in chunk:
+            truth[dev_ns] = t0 + round(dev_ns / (1 + 200e-6))
+        dev._publish(dev.decoder.feed(b"".join(raw for _, raw in chunk)), arrival)
+        k += burst
+    samples = []
+    while (e := sub.get(timeout=0)) is not None:
+        samples.append(e.message)
+    err_ms = np.array([(s.stamp_ns - truth[s.device_time_ns]) / 1e6 for s in samples[625:]])
+    # the estimator cannot see the minimum latency (1 ms): stamps are late by about that, and steady
+    assert np.median(err_ms) == pytest.approx(1.0, abs=0.3)
+    assert np.percentile(np.abs(err_ms - np.median(err_ms)), 95) < 0.3
+    drift = dev.clock.model.drift_ppm
+    assert drift == pytest.approx(-200, abs=30)
