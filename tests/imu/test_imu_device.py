@@ -140,7 +140,7 @@ def test_lost_packets_are_counted_from_the_packet_counter() -> None:
 
 
 def test_stamps_follow_a_drifting_device_clock_through_usb_jitter() -> None:
-    """Device clock 200 ppm fast, arrivals 1-4 ms late with 16 ms bursts (an FTDI latency timer):
+    """Device clock 200 ppm fast, arrivals 1-4 ms late, often two samples per read (USB-serial buffering):
     stamps land within a fraction of a millisecond of the true sample times."""
     from headrig.drivers.imu.device import ImuDecoder
 
