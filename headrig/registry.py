@@ -23,6 +23,7 @@ DEVICE_KINDS: dict[str, str] = {
     "pattern": "headrig.testsource:PatternDevice",
     "imu": "headrig.drivers.imu.device:ImuDevice",
     "remote": "headrig.drivers.remote.device:RemoteDevice",
+    "stereo": "headrig.drivers.stereo.device:StereoDevice",
 }
 
 #: subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int`` (and a docstring = help)
@@ -35,6 +36,7 @@ COMMANDS: dict[str, str] = {
     "decode": "headrig.cli.decode",
     "batch": "headrig.cli.batch",
     "capture": "headrig.capture",
+    "calibrate": "headrig.cli.calibrate",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
@@ -49,6 +51,7 @@ DECODERS: dict[str, str] = {
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
     "imu": "headrig.benchmarks.imu:run",
+    "stereo": "headrig.benchmarks.stereo:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
