@@ -1,45 +1,32 @@
-"""Fixtures for the URG tests: where the licence-clear fixtures and the shared recordings live."""
+"""Fixtures for the URG tests: the licence-clear fixtures in tests/data/urg and the shared recordings
+(found by the top-level ``shared_data`` fixture; skipped with a reason when absent)."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-FIXTURES = REPO / "tests" / "data" / "urg"
+FIXTURES = Path(__file__).resolve().parents[1] / "data" / "urg"
 
 
-def shared_data_root() -> Path | None:
-    """``shared/data`` next to the repository (``../shared``; one level further up for a git worktree under
-    ``wt/``), or ``$HEADRIG_SHARED_DATA``."""
-    env = os.environ.get("HEADRIG_SHARED_DATA")
-    candidates = [Path(env)] if env else []
-    candidates += [REPO.parent / "shared" / "data", REPO.parent.parent / "shared" / "data"]
-    for c in candidates:
-        if c.is_dir():
-            return c
-    return None
-
-
-def _shared(sub: str) -> Path:
-    root = shared_data_root()
-    if root is None or not (root / sub).is_dir():
-        pytest.skip(f"../shared/data/{sub} is not here (a fresh clone has no shared recordings)")
-    return root / sub
+def _sub(shared_data: Path, name: str) -> Path:
+    path = shared_data / name
+    if not path.is_dir():
+        pytest.skip(f"{path} is not here (a fresh clone has no ../shared recordings)")
+    return path
 
 
 @pytest.fixture
-def scip_dir() -> Path:
+def scip_dir(shared_data: Path) -> Path:
     """The real SCIP captures with their independently decoded ``.expected.json`` (read in place)."""
-    return _shared("scip")
+    return _sub(shared_data, "scip")
 
 
 @pytest.fixture
-def lrf_dir() -> Path:
+def lrf_dir(shared_data: Path) -> Path:
     """The BreezySLAM URG-04LX logs (LGPL-3.0, read in place)."""
-    return _shared("lrf")
+    return _sub(shared_data, "lrf")
 
 
 @pytest.fixture
