@@ -59,3 +59,14 @@ def test_bad_config_names_key_and_file(tmp_path: Path, text: str, needle: str) -
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="does not exist"):
         load_rig(tmp_path / "nope.toml")
+
+
+def test_shipped_rig_files_load() -> None:
+    from headrig.cli.run import default_rig_path
+
+    repo = Path(__file__).resolve().parents[2]
+    paper = load_rig(repo / "recordings" / "rig.toml")
+    assert {d.kind for d in paper.devices} == {"stereo", "urg", "imu", "remote"}
+    lasers = [d for d in paper.devices if d.kind == "urg"]
+    assert len(lasers) == 2 and len({d.options["serial"] for d in lasers}) == 2
+    assert load_rig(default_rig_path()).devices[0].kind == "pattern"
