@@ -32,10 +32,12 @@ __all__ = [
     "ErrorStats",
     "Trajectory",
     "associate",
+    "associate_interpolated",
     "ate",
     "default_segment_lengths",
     "error_stats",
     "evaluate",
+    "interpolate_at",
     "kitti_drift",
     "read_euroc_csv",
     "read_kitti",
@@ -264,6 +266,50 @@ def associate(reference: Trajectory, estimate: Trajectory, max_diff_ns: int = 10
     if est_is_longer:
         return reference.subset(short_idx), estimate.subset(long_idx)
     return reference.subset(long_idx), estimate.subset(short_idx)
+
+
+def interpolate_at(reference: Trajectory, stamps_ns: np.ndarray, max_gap_ns: int = 100_000_000
+                   ) -> tuple[Trajectory, np.ndarray]:
+    """The reference pose at each of ``stamps_ns`` by interpolation (slerp + linear) between the two
+    reference poses around it, if they are at most ``max_gap_ns`` apart (an exact stamp match needs no
+    gap). Returns the interpolated trajectory and the mask of the stamps it covers."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    ref_t = reference.stamps_ns
+    if len(ref_t) == 0 or len(stamps) == 0:
+        return reference.subset([]), np.zeros(len(stamps), bool)
+    order = np.argsort(ref_t, kind="stable")
+    ref_t = ref_t[order]
+    hi = np.clip(np.searchsorted(ref_t, stamps, side="left"), 0, len(ref_t) - 1)
+    exact = ref_t[hi] == stamps
+    lo = np.clip(hi - 1, 0, len(ref_t) - 1)
+    inside = (stamps >= ref_t[0]) & (stamps <= ref_t[-1])
+    bracket = inside & ~exact & (hi > 0) & ((ref_t[hi] - ref_t[lo]) <= max_gap_ns)
+    ok = exact | bracket
+    idx_lo = np.where(exact, hi, lo)[ok]
+    idx_hi = hi[ok]
+    t = stamps[ok]
+    span = (ref_t[idx_hi] - ref_t[idx_lo]).astype(np.float64)
+    a = np.where(span > 0, (t - ref_t[idx_lo]) / np.where(span > 0, span, 1.0), 0.0)
+    pos = reference.positions_m[order]
+    quats = reference.quats_xyzw[order]
+    p = (1 - a)[:, None] * pos[idx_lo] + a[:, None] * pos[idx_hi]
+    r0 = Rotation.from_quat(quats[idx_lo])
+    r1 = Rotation.from_quat(quats[idx_hi])
+    rot = r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * a[:, None])
+    return Trajectory(t, p, rot.as_quat()), ok
+
+
+def associate_interpolated(reference: Trajectory, estimate: Trajectory, max_gap_ns: int = 100_000_000,
+                           offset_ns: int = 0) -> tuple[Trajectory, Trajectory]:
+    """Pair every estimated pose with the reference *interpolated* at its stamp (plus ``offset_ns``).
+
+    Right when the reference is denser than the estimate (a 100 Hz ground truth against 30 Hz odometry):
+    nearest-stamp association would compare poses up to half a reference period apart, which at a head
+    turn of 200 °/s is a whole degree.
+    """
+    ref, ok = interpolate_at(reference, estimate.stamps_ns + int(offset_ns), max_gap_ns)
+    est = estimate.subset(np.flatnonzero(ok))
+    return Trajectory(est.stamps_ns, ref.positions_m, ref.quats_xyzw), est
 
 
 @dataclass(frozen=True)
@@ -599,13 +645,25 @@ def kitti_drift(reference: Trajectory, estimate: Trajectory,
 
 def evaluate(reference: Trajectory, estimate: Trajectory, max_diff_ns: int = 10_000_000,
              align: str = "se3", segment_lengths_m: Sequence[float] | None = None,
-             rpe_delta_m: float = 1.0, rpe_delta_s: float = 1.0) -> dict[str, Any]:
-    """The project's standard report: association, ATE, RPE per metre and per second, KITTI drift."""
-    ref, est = associate(reference, estimate, max_diff_ns=max_diff_ns)
+             rpe_delta_m: float = 1.0, rpe_delta_s: float = 1.0, sync: str = "interpolate",
+             max_gap_ns: int = 100_000_000) -> dict[str, Any]:
+    """The project's standard report: association, ATE, RPE per metre and per second, KITTI drift.
+
+    ``sync``: ``"interpolate"`` (the reference interpolated at each estimate stamp, between reference poses
+    at most ``max_gap_ns`` apart) or ``"nearest"`` (nearest stamp within ``max_diff_ns``, as evo does).
+    """
+    if sync == "interpolate":
+        ref, est = associate_interpolated(reference, estimate, max_gap_ns=max_gap_ns)
+        why = f"a reference pose on each side within {max_gap_ns * 1e-6:g} ms"
+    elif sync == "nearest":
+        ref, est = associate(reference, estimate, max_diff_ns=max_diff_ns)
+        why = f"a reference pose within {max_diff_ns * 1e-6:g} ms"
+    else:
+        raise ValueError(f"sync must be 'interpolate' or 'nearest', found {sync!r}")
     if len(ref) < 3:
         raise ValueError(
-            f"only {len(ref)} of {len(estimate)} estimated poses have a reference pose within "
-            f"{max_diff_ns * 1e-6:g} ms (estimate {_span(estimate)}, reference {_span(reference)})")
+            f"only {len(ref)} of {len(estimate)} estimated poses have {why} "
+            f"(estimate {_span(estimate)}, reference {_span(reference)})")
     ate_result = ate(ref, est, align=align)
     rpe_m = rpe(ref, est, rpe_delta_m, "m", all_pairs=True, pairs_from_reference=True)
     rpe_s = rpe(ref, est, rpe_delta_s, "s", all_pairs=True)
@@ -613,6 +671,7 @@ def evaluate(reference: Trajectory, estimate: Trajectory, max_diff_ns: int = 10_
     path = ref.path_lengths_m()
     return {
         "poses": {"estimate": len(estimate), "reference": len(reference), "associated": len(ref)},
+        "sync": sync,
         "duration_s": float((ref.stamps_ns[-1] - ref.stamps_ns[0]) * 1e-9),
         "path_length_m": float(path[-1]),
         "ate": {"align": align, **ate_result.as_dict()},

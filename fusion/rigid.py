@@ -387,11 +387,15 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
                                observations: np.ndarray, camera: StereoCamera, *,
                                rotation_prior: np.ndarray | None = None, prior_sigma_rad: float = 0.01,
                                sigma_px: float = 0.5, huber_px: float = 1.5,
-                               max_evaluations: int = 30, return_covariance: bool = False) -> Any:
+                               max_evaluations: int = 30, return_covariance: bool = False,
+                               point_covariances: np.ndarray | None = None) -> Any:
     """Refine ``p_cur = R p_prev + t`` on the reprojection error of ``points_prev`` (N×3, previous left
     optical frame) against ``observations`` (N×3 ``(u_left, v, u_right)`` in the current rectified pair).
 
     Huber loss at ``huber_px``; ``rotation_prior`` (the IMU's) adds a residual ``log(R R_priorᵀ) / σ``.
+    ``point_covariances`` (N×3×3, of ``points_prev``) make the cost the Mahalanobis reprojection error:
+    each residual is whitened by ``σ² I + J R Σ Rᵀ Jᵀ`` (evaluated at the initial motion), so a point whose
+    depth is poorly known counts for what it tells, not for its pixel error alone.
     Returns the refined rotation and translation (and, with ``return_covariance``, the 6×6 covariance of
     the left perturbation ``(rotvec, Δt)``, from the Gauss-Newton Hessian at the solution).
     """
@@ -404,6 +408,31 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
     f, b = camera.focal_px, camera.baseline_m
     n = len(x)
 
+    def projection_jacobian(p: np.ndarray) -> np.ndarray:
+        z = np.maximum(p[:, 2], 1e-3)
+        inv_z = 1.0 / z
+        d_proj = np.zeros((len(p), 3, 3))  # d (u, v, u_r) / d p
+        d_proj[:, 0, 0] = f * inv_z
+        d_proj[:, 0, 2] = -f * p[:, 0] * inv_z**2
+        d_proj[:, 1, 1] = f * inv_z
+        d_proj[:, 1, 2] = -f * p[:, 1] * inv_z**2
+        d_proj[:, 2, 0] = f * inv_z
+        d_proj[:, 2, 2] = (-f * p[:, 0] + f * b) * inv_z**2
+        return d_proj
+
+    # whitening of each point's residual: W with Wᵀ W = Σ_obs⁻¹
+    if point_covariances is None:
+        whiten = np.broadcast_to(np.eye(3) / sigma_px, (n, 3, 3))
+    else:
+        p0 = x @ r0.T + t0
+        j0 = projection_jacobian(p0)
+        cov_p = r0 @ np.asarray(point_covariances, dtype=float) @ r0.T
+        sigma_obs = sigma_px**2 * np.eye(3) + j0 @ cov_p @ np.swapaxes(j0, 1, 2)
+        try:
+            whiten = np.swapaxes(np.linalg.cholesky(np.linalg.inv(sigma_obs)), 1, 2)
+        except np.linalg.LinAlgError:
+            whiten = np.broadcast_to(np.eye(3) / sigma_px, (n, 3, 3))
+
     def transform(params: np.ndarray) -> tuple[Rotation, np.ndarray]:
         rot = Rotation.from_rotvec(params[:3]) * Rotation.from_matrix(r0)
         return rot, x @ rot.as_matrix().T + (t0 + params[3:])
@@ -412,7 +441,7 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
         rot, p = transform(params)
         z = np.maximum(p[:, 2], 1e-3)  # a point behind the camera gets a large, finite error
         proj = camera.project(np.column_stack([p[:, :2], z]))
-        res = ((proj - obs) / sigma_px).reshape(-1)
+        res = np.matmul(whiten, (proj - obs)[:, :, None])[:, :, 0].reshape(-1)
         if prior is not None:
             res = np.concatenate([res, (rot * prior.inv()).as_rotvec() / prior_sigma_rad])
         return res
@@ -420,19 +449,10 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
     def jacobian(params: np.ndarray) -> np.ndarray:
         # left perturbation: d p / d ω ≈ −[p − t]× (exact at ω = 0, which is where it matters)
         _rot, p = transform(params)
-        z = np.maximum(p[:, 2], 1e-3)
-        inv_z = 1.0 / z
-        d_proj = np.zeros((n, 3, 3))  # d (u, v, u_r) / d p
-        d_proj[:, 0, 0] = f * inv_z
-        d_proj[:, 0, 2] = -f * p[:, 0] * inv_z**2
-        d_proj[:, 1, 1] = f * inv_z
-        d_proj[:, 1, 2] = -f * p[:, 1] * inv_z**2
-        d_proj[:, 2, 0] = f * inv_z
-        d_proj[:, 2, 2] = (-f * p[:, 0] + f * b) * inv_z**2
         d_p = np.zeros((n, 3, 6))
         d_p[:, :, :3] = -_skew(p - (t0 + params[3:]))
         d_p[:, :, 3:] = np.eye(3)
-        jac = (d_proj @ d_p).reshape(3 * n, 6) / sigma_px
+        jac = (whiten @ projection_jacobian(p) @ d_p).reshape(3 * n, 6)
         if prior is not None:
             jac = np.vstack([jac, np.hstack([np.eye(3) / prior_sigma_rad, np.zeros((3, 3))])])
         return jac
@@ -454,3 +474,4 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
     except np.linalg.LinAlgError:
         cov = np.full((6, 6), np.nan)
     return rot, t, cov
+

@@ -95,7 +95,12 @@ class VoConfig:
     grid_cols: int = 8
     grid_rows: int = 6
     min_feature_distance_px: float = 10.0
-    detector_quality: float = 0.005
+    #: a corner must reach this fraction of the strongest in its grid cell …
+    detector_quality: float = 0.05
+    #: … and this multiple of the image's median corner response (the noise floor of blank surfaces)
+    detector_noise_factor: float = 2.0
+    #: … and have λ_small / λ_large of the structure tensor at least this (not a point on an edge)
+    detector_min_isotropy: float = 0.1
     klt_window_px: int = 21
     klt_levels: int = 3
     klt_iterations: int = 20
@@ -104,27 +109,40 @@ class VoConfig:
     pixel_sigma_px: float = 0.5
     min_inliers: int = 12
     #: new keyframe when fewer than this fraction of the keyframe's 3-D features are still tracked
-    keyframe_min_tracked_fraction: float = 0.6
-    keyframe_min_features: int = 60
+    keyframe_min_tracked_fraction: float = 0.5
+    keyframe_min_features: int = 30
     #: … or the camera moved more than this fraction of the median scene depth, or turned this much
     keyframe_max_translation_fraction: float = 0.12
     keyframe_max_rotation_deg: float = 12.0
     refine: bool = True
+    #: refine on the Mahalanobis reprojection error (the keyframe points' own uncertainty included)
+    refine_with_point_covariance: bool = True
+    #: fuse each keyframe point with its later stereo observations (and carry it across keyframes)
+    fuse_depth: bool = True
     #: IMU rotation prior: σ = imu_rotation_sigma_deg + imu_gyro_bias_dps · Δt since the keyframe
-    imu_rotation_sigma_deg: float = 0.05
-    imu_gyro_bias_dps: float = 0.3
+    imu_rotation_sigma_deg: float = 0.02
+    imu_gyro_bias_dps: float = 0.1
+    #: measure the gyro's bias against vision over keyframe intervals and subtract it
+    estimate_gyro_bias: bool = True
+    gyro_bias_time_constant_s: float = 10.0
+    max_gyro_bias_dps: float = 5.0
     #: a solved motion further than this from the IMU rotation is rejected (fallback)
     imu_max_disagreement_deg: float = 5.0
     max_speed_mps: float = 4.0
+    #: a solution whose frame-to-frame step differs from the previous step by more than
+    #: max_accel · dt² + step_tolerance is rejected
+    max_accel_mps2: float = 20.0
+    step_tolerance_m: float = 0.03
     #: inflation of the position covariance per fallback frame: (max_speed · dt)²
     lmeds_outlier_fraction: float = 0.5
     lmeds_confidence: float = 0.999
     seed: int = 0
 
     def scaled(self, width: int) -> VoConfig:
-        """Pixel parameters for an image ``width`` px wide (they are given for 640 px)."""
+        """Pixel parameters for an image ``width`` px wide (they are given for 640 px). The KLT window
+        shrinks less than the image: on noisy, weakly textured images a small window loses tracks."""
         s = width / 640.0
-        window = max(11, round(self.klt_window_px * s) | 1)
+        window = max(15, round(self.klt_window_px * math.sqrt(s)) | 1)
         return _replace(self, klt_window_px=window,
                         min_feature_distance_px=max(4.0, self.min_feature_distance_px * s))
 
@@ -298,6 +316,10 @@ class StereoOdometry:
         self._rot_since_kf_rect = np.eye(3)  # prior: R_kf_cur in the rectified frame
         self._imu_since_kf = True  # every frame since the keyframe had an IMU rotation
         self._last_motion_rect = RigidTransform.identity()  # T_prev_cur (for the no-IMU prediction)
+        self._imu_rot_since_kf = np.eye(3)  # the (bias-corrected) gyro's R_kf_cur
+        self._last_ok = False
+        self._bias_rect = np.zeros(3)  # gyro bias measured by vision, rad/s in the rectified frame
+        self._bias_weight_s = 0.0
         self.frames = 0
         self.fallbacks = 0
         self.last_failure = ""
@@ -333,9 +355,12 @@ class StereoOdometry:
         if not cfg.use_imu:
             imu_rotation = None
         dt_s = max((stamp_ns - (self._prev_stamp or stamp_ns)) * 1e-9, 1e-3)
-        r_prev_cur = (self._imu_to_rect(imu_rotation) if imu_rotation is not None
-                      else self._last_motion_rect.rotation if cfg.use_imu else np.eye(3))
-        if imu_rotation is None:
+        if imu_rotation is not None:
+            # the gyro's integrated rotation, less the bias the VO has measured (rectified frame)
+            r_prev_cur = self._imu_to_rect(imu_rotation) @ Rotation.from_rotvec(-self._bias_rect * dt_s).as_matrix()
+            self._imu_rot_since_kf = self._imu_rot_since_kf @ r_prev_cur
+        else:
+            r_prev_cur = self._last_motion_rect.rotation if cfg.use_imu else np.eye(3)
             self._imu_since_kf = False
         # ---- track
         t = time.thread_time()
@@ -355,6 +380,14 @@ class StereoOdometry:
         solved = self._solve(match, dt_s, imu_rotation is not None, stamp_ns)
         stages["motion"] = _lap(t)
         assert self._kf is not None
+        if solved is not None and self._last_ok:
+            # the head cannot change its velocity faster than max_accel: a frame whose implied step
+            # differs from the last one by more is a wrong solution, however many inliers it has
+            step = (self._pose_world_rect.inverse() @ self._kf.pose_world_rect @ solved[0]).translation
+            jerk = float(np.linalg.norm(step - self._last_motion_rect.translation))
+            allowed = cfg.max_accel_mps2 * dt_s * dt_s + cfg.step_tolerance_m
+            if jerk > allowed:
+                solved = self._fail(f"step changed by {jerk:.3f} m in one frame (allowed {allowed:.3f} m)")
         status = STATUS_OK
         if solved is None:
             status = STATUS_IMU_FALLBACK if imu_rotation is not None else STATUS_HOLD
@@ -371,20 +404,26 @@ class StereoOdometry:
             inlier_mask = np.zeros(len(self._pts), bool)
         else:
             t_kf_cur, rel_cov, inlier_mask = solved
+            if cfg.fuse_depth:
+                self._fuse_points(t_kf_cur, rel_cov, match, inlier_mask)
             pose = self._kf.pose_world_rect @ t_kf_cur
             cov = self._kf.covariance + _rotate_cov(rel_cov, self._kf.pose_world_rect.rotation)
             inliers = int(inlier_mask.sum())
             self._rot_since_kf_rect = t_kf_cur.rotation
         motion_prev_cur = self._pose_world_rect.inverse() @ pose
         self._last_motion_rect = motion_prev_cur
+        self._last_ok = status == STATUS_OK
         self._pose_world_rect = pose
         self._cov = cov
         # ---- keyframe decision
         t = time.thread_time()
         make_kf = status != STATUS_OK or self._needs_keyframe(pose, match)
         points_head = self._frame_points(match, inlier_mask)
+        if make_kf and solved is not None and self._imu_since_kf and cfg.estimate_gyro_bias:
+            self._update_gyro_bias(solved[0].rotation, (stamp_ns - self._kf.stamp_ns) * 1e-9, inliers)
         if make_kf:
-            self._new_keyframe(stamp_ns, left_r, right_r, match)
+            carried = (solved[0], solved[1]) if solved is not None and cfg.fuse_depth else None
+            self._new_keyframe(stamp_ns, left_r, right_r, match, carried)
         stages["keyframe"] = _lap(t)
         self._prev_stamp = stamp_ns
         self.frames += 1
@@ -480,11 +519,23 @@ class StereoOdometry:
         mask[-border:] = 0
         mask[:, :border] = 0
         mask[:, -border:] = 0
-        corners = cv2.goodFeaturesToTrack(image, maxCorners=cfg.max_features * 3, qualityLevel=cfg.detector_quality,
+        # a low global threshold, then a per-cell one: a poster's strong corners must not suppress the
+        # weaker but real texture elsewhere; the noise floor (a multiple of the median corner response,
+        # i.e. of featureless image) keeps sensor noise from being "detected" on blank walls
+        corners = cv2.goodFeaturesToTrack(image, maxCorners=cfg.max_features * 8, qualityLevel=1e-4,
                                           minDistance=cfg.min_feature_distance_px, mask=mask, blockSize=5)
         if corners is None:
             return np.zeros((0, 2), np.float32)
         corners = corners.reshape(-1, 2)
+        eig = cv2.cornerEigenValsAndVecs(image, blockSize=5, ksize=3)
+        lam = np.sort(np.abs(eig[..., :2]), axis=-1)  # (λ_small, λ_large) of the structure tensor
+        response_map = lam[..., 0]
+        rows, cols = corners[:, 1].round().astype(int), corners[:, 0].round().astype(int)
+        response = response_map[rows, cols]
+        # a point on a straight edge (λ_small ≪ λ_large) slides along it in KLT and, on a horizontal edge,
+        # has no defined disparity: only corners with structure in both directions are kept
+        isotropy = lam[rows, cols, 0] / np.maximum(lam[rows, cols, 1], 1e-12)
+        floor = cfg.detector_noise_factor * float(np.median(response_map))
         cell_w, cell_h = width / cfg.grid_cols, height / cfg.grid_rows
 
         def cell_of(p: np.ndarray) -> np.ndarray:
@@ -492,10 +543,15 @@ class StereoOdometry:
             cy = np.clip((p[:, 1] / cell_h).astype(int), 0, cfg.grid_rows - 1)
             return cy * cfg.grid_cols + cx
 
+        cell = cell_of(corners)
+        cell_max = np.zeros(cells)
+        np.maximum.at(cell_max, cell, response)
+        strong = ((response >= floor) & (response >= cfg.detector_quality * cell_max[cell])
+                  & (isotropy >= cfg.detector_min_isotropy) & self._has_stereo_texture(image, corners))
+        corners, cell = corners[strong], cell[strong]
         quota = np.full(cells, per_cell)
         if len(existing):
             quota -= np.bincount(cell_of(existing), minlength=cells)
-        cell = cell_of(corners)
         # corners come strongest first: rank within each cell, keep the first `quota` of each
         order = np.argsort(cell, kind="stable")
         sorted_cells = cell[order]
@@ -505,6 +561,21 @@ class StereoOdometry:
         keep = rank < quota[cell]
         return corners[keep].astype(np.float32)
 
+    def _has_stereo_texture(self, image: np.ndarray, corners: np.ndarray) -> np.ndarray:
+        """Corners whose patch has the contrast the stereo matcher needs (no use tracking a feature that
+        will never get a depth): the matcher's ``patch_px`` and ``min_texture`` when it has them."""
+        matcher = getattr(self.stereo, "matcher", None)
+        patch = int(getattr(matcher, "patch_px", 11))
+        min_texture = float(getattr(matcher, "min_texture", 0.0))
+        if min_texture <= 0 or len(corners) == 0:
+            return np.ones(len(corners), bool)
+        img = image.astype(np.float32)
+        mean = cv2.boxFilter(img, -1, (patch, patch))
+        mean_sq = cv2.boxFilter(img * img, -1, (patch, patch))
+        std = np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
+        rows, cols = corners[:, 1].round().astype(int), corners[:, 0].round().astype(int)
+        return std[rows, cols] >= 1.25 * min_texture
+
     # ------------------------------------------------------------------ keyframes
 
     def _needs_keyframe(self, pose_world_rect: RigidTransform, match: Any) -> bool:
@@ -512,25 +583,44 @@ class StereoOdometry:
         kf = self._kf
         if kf is None:
             return True
-        with_depth = int(np.count_nonzero(np.isfinite(self._kf_points[:, 2]))) if len(self._kf_points) else 0
-        if with_depth < max(cfg.keyframe_min_features, cfg.keyframe_min_tracked_fraction * kf.n_points):
+        # correspondences the next frame can use: tracked from the keyframe and matched in stereo now
+        usable = 0
+        if match is not None and len(self._kf_points):
+            usable = int(np.count_nonzero(np.asarray(match.valid, bool) & np.isfinite(self._kf_points[:, 2])))
+        if usable < max(cfg.keyframe_min_features, cfg.keyframe_min_tracked_fraction * kf.n_points):
             return True
         rel = kf.pose_world_rect.inverse() @ pose_world_rect
         if np.linalg.norm(rel.translation) > cfg.keyframe_max_translation_fraction * kf.median_depth_m:
             return True
         return bool(Rotation.from_matrix(rel.rotation).magnitude() > math.radians(cfg.keyframe_max_rotation_deg))
 
-    def _new_keyframe(self, stamp_ns: int, left_r: np.ndarray, right_r: np.ndarray, match: Any) -> None:
-        """Top the tracks up with new corners and make this frame the reference for the next ones."""
+    def _new_keyframe(self, stamp_ns: int, left_r: np.ndarray, right_r: np.ndarray, match: Any,
+                      carried: tuple[RigidTransform, np.ndarray] | None = None) -> None:
+        """Top the tracks up with new corners and make this frame the reference for the next ones.
+
+        With ``carried`` = (T_kf_cur, its covariance) the surviving tracks keep their fused 3-D points,
+        moved into the new keyframe's frame (their uncertainty grows by the motion's); otherwise they
+        take this frame's stereo points."""
         new = self._detect(left_r, self._pts)
         old_n = len(self._pts)
         pts = np.vstack([self._pts, new]).astype(np.float32) if len(new) else self._pts
         points = np.full((len(pts), 3), np.nan)
         cov = np.full((len(pts), 3, 3), np.nan)
-        if match is not None and old_n:
+        if carried is not None and old_n:
+            t_kf_cur, rel_cov = carried
+            have = np.isfinite(self._kf_points[:, 2])
+            moved, moved_cov = _move_points(t_kf_cur.inverse(), rel_cov, self._kf_points[have], self._kf_cov[have])
+            points[:old_n][have] = moved
+            cov[:old_n][have] = moved_cov
+        elif match is not None and old_n:
             ok = np.asarray(match.valid, bool)
             points[:old_n][ok] = match.points_m[ok]
             cov[:old_n][ok] = match.covariance_m2[ok]
+        if match is not None and old_n:
+            # a track whose point did not survive (no depth before) takes this frame's stereo point
+            fill = np.asarray(match.valid, bool) & ~np.isfinite(points[:old_n, 2])
+            points[:old_n][fill] = match.points_m[fill]
+            cov[:old_n][fill] = match.covariance_m2[fill]
         if len(new):
             m_new = self.stereo.match(left_r, right_r, new)
             ok = np.asarray(m_new.valid, bool)
@@ -545,7 +635,61 @@ class StereoOdometry:
         assert self._pose_world_rect is not None
         self._kf = _Keyframe(stamp_ns, self._pose_world_rect, self._cov.copy(), depth, len(self._pts))
         self._rot_since_kf_rect = np.eye(3)
+        self._imu_rot_since_kf = np.eye(3)
         self._imu_since_kf = True
+
+    @property
+    def gyro_bias_radps(self) -> np.ndarray:
+        """The residual gyro bias vision has measured, in the IMU frame (rad/s; subtracted already)."""
+        r_rect_imu = self.t_rect_head.rotation @ self.t_head_imu.rotation
+        return r_rect_imu.T @ self._bias_rect
+
+    def _update_gyro_bias(self, r_kf_cur_vision: np.ndarray, interval_s: float, inliers: int) -> None:
+        """One keyframe interval's comparison of the gyro with vision: a constant bias b makes the gyro's
+        rotation R_gyro ≈ R_true · exp(b Δt), so b ≈ log(R_visionᵀ R_gyro) / Δt. Averaged over
+        ``gyro_bias_time_constant_s`` of keyframe intervals (vision's rotation is noisy per interval but
+        unbiased; the gyro's bias is the opposite)."""
+        cfg = self.config
+        if interval_s < 0.1 or inliers < 2 * cfg.min_inliers:
+            return
+        residual = Rotation.from_matrix(r_kf_cur_vision.T @ self._imu_rot_since_kf).as_rotvec() / interval_s
+        if np.linalg.norm(residual) > math.radians(cfg.max_gyro_bias_dps):
+            return  # a bad interval (or a real disagreement), not a bias
+        self._bias_weight_s = min(self._bias_weight_s + interval_s, cfg.gyro_bias_time_constant_s)
+        self._bias_rect = self._bias_rect + (interval_s / self._bias_weight_s) * residual
+
+    # ------------------------------------------------------------------ depth fusion
+
+    def _fuse_points(self, t_kf_cur: RigidTransform, rel_cov: np.ndarray, match: Any,
+                     inlier_mask: np.ndarray) -> None:
+        """Refine the keyframe's 3-D points with this frame's stereo observations of the inliers.
+
+        Each observation is moved into the keyframe frame by the solved motion (its covariance grows by
+        the motion's) and fused with the point by information weighting, if the two agree (χ²₃ at 99 %).
+        Depth noise grows as Z², so a far point seen in ten frames is much better than in one.
+        """
+        idx = np.flatnonzero(inlier_mask & np.asarray(match.valid, bool) & np.isfinite(self._kf_points[:, 2]))
+        if len(idx) == 0:
+            return
+        obs, obs_cov = _move_points(t_kf_cur, rel_cov, np.asarray(match.points_m)[idx],
+                                    np.asarray(match.covariance_m2)[idx])
+        prior = self._kf_points[idx]
+        prior_cov = self._kf_cov[idx]
+        diff = obs - prior
+        total = prior_cov + obs_cov
+        try:
+            d2 = np.einsum("ni,ni->n", diff, np.linalg.solve(total, diff[:, :, None])[:, :, 0])
+            info_prior = np.linalg.inv(prior_cov)
+            info_obs = np.linalg.inv(obs_cov)
+            fused_cov = np.linalg.inv(info_prior + info_obs)
+        except np.linalg.LinAlgError:
+            return
+        agree = d2 <= rigid.CHI_GATE_99[3] ** 2
+        fused = np.einsum("nij,nj->ni", fused_cov,
+                          np.einsum("nij,nj->ni", info_prior, prior) + np.einsum("nij,nj->ni", info_obs, obs))
+        sel = idx[agree]
+        self._kf_points[sel] = fused[agree]
+        self._kf_cov[sel] = fused_cov[agree]
 
     # ------------------------------------------------------------------ motion
 
@@ -585,7 +729,8 @@ class StereoOdometry:
             rot, trans, rel_cov = rigid.refine_stereo_reprojection(
                 rot, trans, x[inl], obs_all[inl], self.camera,
                 rotation_prior=r_cur_kf_prior if use_prior else None, prior_sigma_rad=prior_sigma,
-                sigma_px=cfg.pixel_sigma_px, return_covariance=True)
+                sigma_px=cfg.pixel_sigma_px, return_covariance=True,
+                point_covariances=self._kf_cov[ok][inl] if cfg.refine_with_point_covariance else None)
             # re-select inliers on the stereo reprojection residual (u_l, v, u_r: a 3-vector in pixels, so
             # the χ₃ constant and gate), robust scale over all correspondences
             err = np.linalg.norm(self.camera.project(x @ rot.T + trans) - obs_all, axis=1)
@@ -629,6 +774,26 @@ class StereoOdometry:
         """World-frame covariance of the rectified camera pose → of the head pose (rotation is shared;
         the lever arm between camera and head is small and ignored)."""
         return cov_rect_world.copy()
+
+
+def _move_points(transform: RigidTransform, transform_cov: np.ndarray, points: np.ndarray,
+                 covariances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points (N×3) and their covariances moved by ``transform`` (``p' = R p + t``), whose own 6×6
+    covariance (t, rot order, perturbation of the pose in its parent frame) adds first-order
+    uncertainty: Σ' = R Σ Rᵀ + Σ_t + [p']× Σ_θ [p']×ᵀ."""
+    moved = transform.apply(points)
+    r = transform.rotation
+    cov = r @ covariances @ r.T
+    sigma_t = transform_cov[:3, :3]
+    sigma_r = transform_cov[3:, 3:]
+    if np.all(np.isfinite(sigma_t)) and np.all(np.isfinite(sigma_r)):
+        lever = moved - transform.translation
+        sk = np.zeros((len(points), 3, 3))
+        sk[:, 0, 1], sk[:, 0, 2] = -lever[:, 2], lever[:, 1]
+        sk[:, 1, 0], sk[:, 1, 2] = lever[:, 2], -lever[:, 0]
+        sk[:, 2, 0], sk[:, 2, 1] = -lever[:, 1], lever[:, 0]
+        cov = cov + sigma_t + sk @ sigma_r @ np.swapaxes(sk, 1, 2)
+    return moved, cov
 
 
 def _rotate_cov(cov6: np.ndarray, rotation: np.ndarray) -> np.ndarray:

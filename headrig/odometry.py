@@ -6,8 +6,10 @@ it needs from the stream itself, by message type:
 
 * ``CameraInfo`` of the left and right cameras → the stereo calibration (rectification from R and P);
 * ``/tf_static`` (``TransformBatch``) → where the left camera and the IMU sit on the head;
-* ``ImuSample`` → the gyro rotation between frames (prior and KLT prediction) and, at the first frame,
-  the attitude (gravity from the accelerometer, so ``world`` z is up);
+* ``ImuSample`` (+ ``MagneticField``) → the gyro rotation between frames (prior and KLT prediction),
+  corrected by the gyro bias of the AHRS (:mod:`headrig.fusion.attitude`), and at the first frame the
+  AHRS attitude (gravity, so ``world`` z is up, and magnetic heading; the accelerometer alone before
+  the AHRS has seeded);
 * ``StereoFramePair`` → one VO step, published at the camera rate: ``/vo/odometry``, ``/tf`` and the
   frame's inlier stereo points on ``/vo/points`` (``PointCloud`` in ``head``, for
   :class:`headrig.fusion.mapping.WorldMap`).
@@ -31,6 +33,7 @@ import numpy as np
 from headrig.bus import Envelope
 from headrig.errors import CalibrationError
 from headrig.fusion import metrics
+from headrig.fusion.attitude import AttitudeEstimator, Orientation
 from headrig.fusion.transforms import RigidTransform, TransformBuffer
 from headrig.fusion.vo import GyroIntegrator, StereoOdometry, VoConfig, VoFrame, gravity_attitude
 from headrig.messages import (
@@ -41,6 +44,7 @@ from headrig.messages import (
     DiagnosticStatus,
     FrameTransform,
     ImuSample,
+    MagneticField,
     Odometry,
     PointCloud,
     StereoFramePair,
@@ -54,7 +58,7 @@ ODOMETRY_TOPIC = "/vo/odometry"
 POINTS_TOPIC = "/vo/points"
 TF_TOPIC = "/tf"
 DIAGNOSTICS_TOPIC = "/diagnostics"
-INPUT_TYPES = (StereoFramePair, ImuSample, CameraInfo, TransformBatch)
+INPUT_TYPES = (StereoFramePair, ImuSample, MagneticField, CameraInfo, TransformBatch)
 #: the optical frame of a camera mounted looking along the head's x axis (z forward, x right, y down)
 R_HEAD_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 #: how long (stamp time) a stereo pair waits for the IMU to cover it
@@ -74,6 +78,9 @@ class OdometryStage:
         self.head_frame = head_frame
         self.tf = TransformBuffer()
         self.gyro = GyroIntegrator()
+        self.ahrs = AttitudeEstimator()
+        self._attitude: Orientation | None = None
+        self._last_mag: MagneticField | None = None
         self.camera_infos: dict[str, CameraInfo] = {}
         self.vo: StereoOdometry | None = None
         self._vo_key: tuple[Any, ...] | None = None
@@ -92,7 +99,10 @@ class OdometryStage:
         if isinstance(msg, ImuSample):
             self.gyro.add(msg)
             self._imu_frame = msg.frame_id or self._imu_frame
+            self._update_attitude(msg)
             self._drain(emit, final=False)
+        elif isinstance(msg, MagneticField):
+            self._last_mag = msg
         elif isinstance(msg, CameraInfo):
             self.camera_infos[msg.frame_id] = msg
         elif isinstance(msg, TransformBatch):
@@ -139,7 +149,8 @@ class OdometryStage:
     def _ensure_vo(self, pair: StereoFramePair) -> StereoOdometry | None:
         left = self.camera_infos.get(pair.left_frame_id)
         right = self.camera_infos.get(pair.right_frame_id)
-        key = (pair.width, pair.height, id(left), id(right))
+        # camera_info comes with every frame: rebuild only when the calibration itself changes
+        key = (pair.width, pair.height, _info_key(left), _info_key(right))
         if self.vo is not None and key == self._vo_key:
             return self.vo
         if left is None or right is None:
@@ -183,9 +194,12 @@ class OdometryStage:
         if self._prev_stamp is not None and vo.frames > 0:
             rotation = self.gyro.rotation(self._prev_stamp, pair.stamp_ns)
         elif vo.frames == 0:
-            accel = self.gyro.mean_accel(pair.stamp_ns)
-            if accel is not None and np.linalg.norm(accel) > 1.0:
-                attitude = gravity_attitude(accel)
+            if self._attitude is not None:
+                attitude = self._attitude.rotation()  # gravity + magnetic heading from the AHRS
+            else:
+                accel = self.gyro.mean_accel(pair.stamp_ns)
+                if accel is not None and np.linalg.norm(accel) > 1.0:
+                    attitude = gravity_attitude(accel)
         frame = vo.process(pair.stamp_ns, pair.left, pair.right, imu_rotation=rotation,
                            attitude_world_imu=attitude)
         self._prev_stamp = pair.stamp_ns
@@ -211,6 +225,20 @@ class OdometryStage:
                                       (("tracked", str(frame.tracked)), ("inliers", str(frame.inliers))))
             emit(Envelope(DIAGNOSTICS_TOPIC, Diagnostics(pair.stamp_ns, (status,)), log_time_ns))
 
+    def _update_attitude(self, sample: ImuSample) -> None:
+        """Run the AHRS: its static-window seed and stationary tracking give the gyro bias the VO's
+        rotation prior needs, and its attitude (gravity, magnetic heading) places the first pose."""
+        mag = self._last_mag
+        if mag is not None and abs(mag.stamp_ns - sample.stamp_ns) > 20_000_000:
+            mag = None
+        try:
+            orientation = self.ahrs.update(sample, mag)
+        except ValueError:  # out-of-order sample: the gyro integrator skipped it too
+            return
+        if orientation is not None:
+            self._attitude = orientation
+            self.gyro.bias_radps = np.asarray(orientation.gyro_bias_radps, dtype=float)
+
     def odometry_message(self, frame: VoFrame, seq: int = 0) -> Odometry:
         pose = frame.pose_world_head
         # twist in the child (head) frame, as nav_msgs/Odometry defines it
@@ -231,6 +259,12 @@ class OdometryStage:
         if key not in self._warned:
             self._warned.add(key)
             log.warning(message)
+
+
+def _info_key(info: CameraInfo | None) -> tuple[Any, ...] | None:
+    if info is None:
+        return None
+    return (info.width, info.height, info.distortion_model, info.d, info.k, info.r, info.p)
 
 
 # --------------------------------------------------------------------------- registry hooks

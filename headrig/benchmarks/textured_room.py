@@ -98,8 +98,10 @@ class TexturedScene:
             atlas[int(y0):int(y0) + t.shape[0], :t.shape[1]] = t
         self.atlas = atlas
 
-    def render(self, k: np.ndarray, width: int, height: int, t_world_camera: RigidTransform) -> np.ndarray:
-        """mono8 image of the camera with intrinsics ``k`` (optical frame) at ``t_world_camera``."""
+    def render(self, k: np.ndarray, width: int, height: int, t_world_camera: RigidTransform,
+               depth_out: np.ndarray | None = None) -> np.ndarray:
+        """mono8 image of the camera with intrinsics ``k`` (optical frame) at ``t_world_camera``;
+        ``depth_out`` (H×W float32), if given, receives each pixel's depth (optical z, m)."""
         key = (width, height, float(k[0, 0]), float(k[0, 2]), float(k[1, 2]))
         if getattr(self, "_ray_key", None) != key:
             u, v = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
@@ -124,6 +126,8 @@ class TexturedScene:
                 np.copyto(best_t, t, where=ok)
                 np.copyto(map_x, a * np.float32(1.0 / self.texel_m) + 1.0, where=ok)
                 np.copyto(map_y, b * np.float32(1.0 / self.texel_m) + (1.0 + self._offsets_y[i]), where=ok)
+        if depth_out is not None:
+            depth_out[...] = best_t  # rays have unit optical z, so the ray parameter is the depth
         return cv2.remap(self.atlas, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
 

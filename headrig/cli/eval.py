@@ -25,8 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"PoseStamped topic in an MCAP ground truth (default {GROUND_TRUTH_TOPIC})")
     parser.add_argument("--align", choices=("se3", "sim3", "origin", "none"), default="se3",
                         help="alignment before ATE (default se3; sim3 hides scale errors)")
+    parser.add_argument("--sync", choices=("interpolate", "nearest"), default="interpolate",
+                        help="interpolate the ground truth at each estimate stamp (default), or take the "
+                             "nearest ground-truth pose as evo does")
     parser.add_argument("--max-diff-ms", type=float, default=10.0,
-                        help="largest stamp difference accepted when associating poses (default 10 ms)")
+                        help="--sync nearest: largest stamp difference accepted (default 10 ms)")
+    parser.add_argument("--max-gap-ms", type=float, default=100.0,
+                        help="--sync interpolate: largest gap between the ground-truth poses interpolated "
+                             "across (default 100 ms)")
     parser.add_argument("--segments", type=str, default=None,
                         help="KITTI drift segment lengths in metres, comma-separated (default: KITTI's "
                              "100…800 m scaled to the path, e.g. 2,4,…,16 m for a 20 m walk)")
@@ -94,7 +100,7 @@ def format_report(report: dict[str, Any]) -> str:
     lengths = ",".join(f"{v:g}" for v in drift["segment_lengths_m"])
     rpe_m, rpe_s = report["rpe_per_m"], report["rpe_per_s"]
     lines = [
-        f"poses      {report['poses']['associated']} associated "
+        f"poses      {report['poses']['associated']} associated ({report['sync']}) "
         f"(estimate {report['poses']['estimate']}, reference {report['poses']['reference']})",
         f"path       {report['path_length_m']:.3f} m over {report['duration_s']:.2f} s",
         f"ATE ({ate['align']})  rmse {t['rmse']:.4f} m  median {t['median']:.4f} m  max {t['max']:.4f} m  "
@@ -123,6 +129,7 @@ def main(args: argparse.Namespace) -> int:
     reference = load_ground_truth(args.gt, args.gt_topic)
     try:
         report = metrics.evaluate(reference, estimate, max_diff_ns=round(args.max_diff_ms * 1e6),
+                                  sync=args.sync, max_gap_ns=round(args.max_gap_ms * 1e6),
                                   align=args.align, segment_lengths_m=_segments(args.segments),
                                   rpe_delta_m=args.rpe_delta_m, rpe_delta_s=args.rpe_delta_s)
     except ValueError as exc:

@@ -49,6 +49,27 @@ class Poses:
     euler: np.ndarray
 
 
+#: a person turning round at a hairpin of the path turns the head at most this fast (the planned path's
+#: direction can flip by 180° within a few millimetres there)
+MAX_WALK_TURN_DPS = 240.0
+
+
+def _rate_limited(angle: np.ndarray, max_step: float) -> np.ndarray:
+    """``angle`` (unwrapped, one value per sample) with steps clamped to ``max_step``: the mean of a
+    forward and a backward clamped pass, so the turn is centred on the corner instead of lagging it."""
+    def one_way(a: np.ndarray) -> np.ndarray:
+        out = a.copy()
+        for i in range(1, len(out)):
+            out[i] = out[i - 1] + np.clip(a[i] - out[i - 1], -max_step, max_step)
+        return out
+
+    if len(angle) < 2:
+        return angle
+    forward = one_way(angle)
+    backward = one_way(angle[::-1])[::-1]
+    return 0.5 * (forward + backward)
+
+
 def euler_to_matrix(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
     cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
     r = np.empty((*np.shape(yaw), 3, 3))
@@ -270,8 +291,11 @@ class MotionScript:
             if yaw_deg is not None:
                 target = np.full(n, wrap_to(math.radians(yaw_deg + 90.0), start[3]))
             else:
-                heading = np.arctan2(np.gradient(y), np.gradient(x))
-                heading = np.unwrap(heading)
+                # the path's direction by arc length: per time sample it is undefined where the speed
+                # ramps to zero at the leg's ends (arctan2(0, 0) = 0 snapped the head to face +x at
+                # thousands of °/s)
+                heading_d = np.unwrap(np.arctan2(np.gradient(dense[:, 1]), np.gradient(dense[:, 0])))
+                heading = _rate_limited(np.interp(s_t, s_d, heading_d), math.radians(MAX_WALK_TURN_DPS) * SAMPLE_DT)
                 heading += wrap_to(heading[0], start[3]) - heading[0]
                 target = heading
             if pitch_deg is not None:

@@ -60,7 +60,9 @@ def test_bad_inputs_raise_known_errors(tmp_path: Path) -> None:
     late = _circle()
     metrics.write_tum(tmp_path / "late.tum", metrics.Trajectory(late.stamps_ns + 10**12, late.positions_m,
                                                                  late.quats_xyzw))
-    with pytest.raises(HeadrigError, match="have a reference pose within 10 ms"):
+    with pytest.raises(HeadrigError, match="have a reference pose on each side within 100 ms"):
         _run([str(tmp_path / "late.tum"), "--gt", str(tmp_path / "gt.tum")])
+    with pytest.raises(HeadrigError, match="have a reference pose within 10 ms"):
+        _run([str(tmp_path / "late.tum"), "--gt", str(tmp_path / "gt.tum"), "--sync", "nearest"])
     with pytest.raises(ConfigError, match="--segments"):
         _run([str(tmp_path / "gt.tum"), "--gt", str(tmp_path / "gt.tum"), "--segments", "a,b"])

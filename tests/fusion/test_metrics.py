@@ -222,3 +222,24 @@ def test_evaluate_reports_everything() -> None:
     assert report["drift"]["translation_pct"] < 1e-7
     assert report["poses"]["associated"] == len(gt)
     assert report["path_length_m"] > 10
+
+
+def test_interpolated_association_beats_nearest_on_a_dense_reference() -> None:
+    # a 100 Hz ground truth turning at 200 °/s against 30 Hz estimates exactly on the true curve
+    n = 1000
+    t_ns = np.arange(n, dtype=np.int64) * 10_000_000
+    yaw = np.radians(200.0) * t_ns * 1e-9
+    gt = m.Trajectory(t_ns, np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros(n)]),
+                      Rotation.from_euler("z", yaw[:, None]).as_quat())
+    est_t = np.arange(0, 9_900_000_000, 33_333_333, dtype=np.int64)
+    est_yaw = np.radians(200.0) * est_t * 1e-9
+    est = m.Trajectory(est_t, np.column_stack([np.cos(est_yaw), np.sin(est_yaw), np.zeros(len(est_t))]),
+                       Rotation.from_euler("z", est_yaw[:, None]).as_quat())
+    ref, e = m.associate_interpolated(gt, est)
+    assert len(ref) == len(est)
+    assert m.ate(ref, e, "none").rotation_deg.max < 1e-6
+    # slerp + linear interpolation is exact for the rotation, near-exact for a 1 m circle's chord
+    assert m.ate(ref, e, "none").translation_m.max < 2e-4
+    near_ref, near_est = m.associate(gt, est)
+    assert m.ate(near_ref, near_est, "none").rotation_deg.max > 0.5  # up to 5 ms apart at 200 °/s = 1°
+    assert m.evaluate(gt, est)["sync"] == "interpolate"
