@@ -107,6 +107,8 @@ class VoConfig:
     fb_max_error_px: float = 0.7
     #: pixel noise of tracked / matched positions (reprojection residuals are divided by it)
     pixel_sigma_px: float = 0.5
+    #: per-coordinate noise of stereo observations (u_left, v, u_right) for the depth fusion
+    stereo_sigma_px: float = 0.3
     min_inliers: int = 12
     #: new keyframe when fewer than this fraction of the keyframe's 3-D features are still tracked
     keyframe_min_tracked_fraction: float = 0.5
@@ -671,9 +673,14 @@ class StereoOdometry:
         idx = np.flatnonzero(inlier_mask & np.asarray(match.valid, bool) & np.isfinite(self._kf_points[:, 2]))
         if len(idx) == 0:
             return
-        obs, obs_cov = _move_points(t_kf_cur, rel_cov, np.asarray(match.points_m)[idx],
-                                    np.asarray(match.covariance_m2)[idx])
         prior = self._kf_points[idx]
+        # the observation's covariance evaluated where the point is believed to be, not at its own noisy
+        # depth: σ_Z ∝ Z² at the measured depth would favour the observations that came out too close
+        # and shrink the map (and the translation) by a few per cent at small disparities
+        at_prior = t_kf_cur.inverse().apply(prior)
+        at_prior = np.where(at_prior[:, 2:3] > 0.05, at_prior, np.asarray(match.points_m)[idx])
+        obs_cov_cur = self.camera.point_covariances(at_prior, self.config.stereo_sigma_px)
+        obs, obs_cov = _move_points(t_kf_cur, rel_cov, np.asarray(match.points_m)[idx], obs_cov_cur)
         prior_cov = self._kf_cov[idx]
         diff = obs - prior
         total = prior_cov + obs_cov
