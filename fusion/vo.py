@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -51,6 +52,8 @@ __all__ = [
     "VoFrame",
     "gravity_attitude",
 ]
+
+GRAVITY_MPS2 = 9.80665
 
 STATUS_OK = "ok"
 STATUS_INIT = "init"
@@ -131,6 +134,11 @@ class VoConfig:
     #: a solved motion further than this from the IMU rotation is rejected (fallback)
     imu_max_disagreement_deg: float = 5.0
     max_speed_mps: float = 4.0
+    #: a frame vision cannot solve keeps the IMU rotation and takes "zero" translation, or "inertial"
+    #: dead reckoning (velocity from the last solved poses + accelerometer) for up to inertial_max_s
+    fallback_translation: str = "inertial"
+    inertial_max_s: float = 1.5
+    inertial_velocity_window_s: float = 1.0
     #: a solution whose frame-to-frame step differs from the previous step by more than
     #: max_accel · dt² + step_tolerance is rejected
     max_accel_mps2: float = 20.0
@@ -210,6 +218,33 @@ class GyroIntegrator:
     def mean_accel(self, until_ns: int, window_ns: int = 500_000_000) -> np.ndarray | None:
         sel = [a for s, a in zip(self._stamps, self._accels) if until_ns - window_ns <= s <= until_ns]
         return np.mean(sel, axis=0) if sel else None
+
+    def preintegrate(self, t0_ns: int, t1_ns: int) -> tuple[Rotation, np.ndarray, np.ndarray] | None:
+        """IMU preintegration over [t0, t1] in the IMU frame at t0: (ΔR, Δv, Δp) with
+        ``v1 = v0 + g Δt + R0 Δv`` and ``p1 = p0 + v0 Δt + ½ g Δt² + R0 Δp`` in any world frame (R0 the
+        IMU's orientation at t0, g gravity). Specific force held per sample, the bias-corrected rate
+        interpolated as in :meth:`rotation`. None if the samples do not cover the interval."""
+        if t1_ns < t0_ns or not self._stamps or self._stamps[0] > t0_ns or self._stamps[-1] < t1_ns - 20_000_000:
+            return None
+        stamps = np.asarray(self._stamps, dtype=np.int64)
+        rates = np.asarray(self._rates) - self.bias_radps
+        accels = np.asarray(self._accels)
+        inside = stamps[(stamps > t0_ns) & (stamps < t1_ns)]
+        knots = np.concatenate([[t0_ns], inside, [t1_ns]])
+        rel = (stamps - stamps[0]).astype(np.float64)
+        kt = (knots - stamps[0]).astype(np.float64)
+        knot_rates = np.column_stack([np.interp(kt, rel, rates[:, k]) for k in range(3)])
+        idx = np.clip(np.searchsorted(stamps, knots[:-1], side="right") - 1, 0, len(stamps) - 1)
+        dt = np.diff(knots) * 1e-9
+        rot = Rotation.identity()
+        dv = np.zeros(3)
+        dp = np.zeros(3)
+        for k in range(len(dt)):
+            f_k = rot.apply(accels[idx[k]])
+            dp = dp + dv * dt[k] + 0.5 * f_k * dt[k] ** 2
+            dv = dv + f_k * dt[k]
+            rot = rot * Rotation.from_rotvec(0.5 * (knot_rates[k] + knot_rates[k + 1]) * dt[k])
+        return rot, dv, dp
 
     def rotation(self, t0_ns: int, t1_ns: int) -> Rotation | None:
         """``R_imu(t0)_imu(t1)``: the orientation at t1 in the frame at t0; None if not covered."""
@@ -320,6 +355,10 @@ class StereoOdometry:
         self._last_motion_rect = RigidTransform.identity()  # T_prev_cur (for the no-IMU prediction)
         self._imu_rot_since_kf = np.eye(3)  # the (bias-corrected) gyro's R_kf_cur
         self._last_ok = False
+        self._history: deque[tuple[int, RigidTransform]] = deque()  # solved poses (world ← rect)
+        self._outage_start_ns: int | None = None
+        self._velocity_imu_world = np.zeros(3)
+        self._gravity_world = np.array([0.0, 0.0, -GRAVITY_MPS2])
         self._bias_rect = np.zeros(3)  # gyro bias measured by vision, rad/s in the rectified frame
         self._bias_weight_s = 0.0
         self.frames = 0
@@ -341,9 +380,12 @@ class StereoOdometry:
 
     def process(self, stamp_ns: int, left: np.ndarray, right: np.ndarray, *,
                 imu_rotation: Rotation | None = None,
-                attitude_world_imu: Rotation | None = None) -> VoFrame:
+                attitude_world_imu: Rotation | None = None,
+                inertial: GyroIntegrator | None = None) -> VoFrame:
         """One stereo frame. ``imu_rotation`` = ``R_imu(prev)_imu(now)`` since the previous frame (from
-        :class:`GyroIntegrator`), ``attitude_world_imu`` the IMU attitude (used at the first frame)."""
+        :class:`GyroIntegrator`), ``attitude_world_imu`` the IMU attitude (used at the first frame);
+        ``inertial`` (the integrator itself) lets a frame vision cannot solve be bridged by inertial
+        dead reckoning instead of zero translation (see ``VoConfig.fallback_translation``)."""
         cfg = self.config
         stages: dict[str, float] = {}
         t = time.thread_time()
@@ -399,6 +441,12 @@ class StereoOdometry:
             r_head = self.t_head_rect.rotation @ r_prev_cur @ self.t_rect_head.rotation
             head_motion = RigidTransform(r_head if imu_rotation is not None else np.eye(3), np.zeros(3))
             pose = self._pose_world_rect @ self.t_rect_head @ head_motion @ self.t_head_rect
+            bridged = None
+            if imu_rotation is not None and inertial is not None and cfg.fallback_translation == "inertial":
+                bridged = self._inertial_step(inertial, stamp_ns, pose)
+            if bridged is not None:
+                pose = bridged
+                self.last_failure += "; translation from inertial dead reckoning"
             cov = self._cov.copy()
             cov[:3, :3] += np.eye(3) * (cfg.max_speed_mps * dt_s) ** 2
             cov[3:, 3:] += np.eye(3) * math.radians(cfg.imu_rotation_sigma_deg * 10) ** 2
@@ -415,6 +463,11 @@ class StereoOdometry:
         motion_prev_cur = self._pose_world_rect.inverse() @ pose
         self._last_motion_rect = motion_prev_cur
         self._last_ok = status == STATUS_OK
+        if self._last_ok:
+            self._outage_start_ns = None
+            self._history.append((stamp_ns, pose))
+            while self._history and stamp_ns - self._history[0][0] > 2_000_000_000:
+                self._history.popleft()
         self._pose_world_rect = pose
         self._cov = cov
         # ---- keyframe decision
@@ -639,6 +692,55 @@ class StereoOdometry:
         self._rot_since_kf_rect = np.eye(3)
         self._imu_rot_since_kf = np.eye(3)
         self._imu_since_kf = True
+
+    def _imu_pose(self, pose_world_rect: RigidTransform) -> RigidTransform:
+        return pose_world_rect @ self.t_rect_head @ self.t_head_imu
+
+    def _inertial_step(self, inertial: GyroIntegrator, stamp_ns: int,
+                       rotated: RigidTransform) -> RigidTransform | None:
+        """Bridge a vision outage: the IMU's velocity at the outage's start from the last solved second
+        (positions + preintegrated IMU, which the head bob cannot fool), then dead reckoning with the
+        accelerometer, less the mean specific force of that second (gravity as this IMU measures it). After
+        ``inertial_max_s`` the velocity is dropped (an unaided accelerometer diverges quadratically)."""
+        cfg = self.config
+        prev_ns = self._prev_stamp
+        assert prev_ns is not None and self._pose_world_rect is not None
+        gravity = self._gravity_world
+        if self._outage_start_ns is None:
+            self._outage_start_ns = prev_ns
+            self._velocity_imu_world = np.zeros(3)
+            old = [(t, p) for t, p in self._history if prev_ns - t >= cfg.inertial_velocity_window_s * 1e9]
+            if not old:
+                return None
+            t_j, pose_j = old[-1]
+            pre = inertial.preintegrate(t_j, prev_ns)
+            if pre is None:
+                return None
+            _, dv, dp = pre
+            span = (prev_ns - t_j) * 1e-9
+            imu_j = self._imu_pose(pose_j)
+            imu_prev = self._imu_pose(self._pose_world_rect)
+            # "gravity" as the accelerometer sees it: the mean specific force over the window (a walking
+            # head's mean acceleration is ~0), which absorbs the accelerometer's bias and scale error and
+            # any tilt of the VO's world; the velocity then follows from the window's positions
+            self._gravity_world = -(imu_j.rotation @ dv) / span
+            gravity = self._gravity_world
+            v_j = (imu_prev.translation - imu_j.translation - 0.5 * gravity * span**2 - imu_j.rotation @ dp) / span
+            self._velocity_imu_world = v_j + gravity * span + imu_j.rotation @ dv
+        if (stamp_ns - self._outage_start_ns) * 1e-9 > cfg.inertial_max_s:
+            return None  # too long unaided: back to zero translation
+        pre = inertial.preintegrate(prev_ns, stamp_ns)
+        if pre is None:
+            return None
+        _, dv, dp = pre
+        dt = (stamp_ns - prev_ns) * 1e-9
+        imu_prev = self._imu_pose(self._pose_world_rect)
+        v0 = self._velocity_imu_world
+        p_imu = imu_prev.translation + v0 * dt + 0.5 * gravity * dt**2 + imu_prev.rotation @ dp
+        self._velocity_imu_world = v0 + gravity * dt + imu_prev.rotation @ dv
+        # keep the IMU-rotated orientation; place the rect frame so the IMU lands at p_imu
+        imu_now = self._imu_pose(rotated)
+        return RigidTransform(rotated.rotation, rotated.translation + (p_imu - imu_now.translation))
 
     @property
     def gyro_bias_radps(self) -> np.ndarray:

@@ -201,7 +201,7 @@ class OdometryStage:
                 if accel is not None and np.linalg.norm(accel) > 1.0:
                     attitude = gravity_attitude(accel)
         frame = vo.process(pair.stamp_ns, pair.left, pair.right, imu_rotation=rotation,
-                           attitude_world_imu=attitude)
+                           attitude_world_imu=attitude, inertial=self.gyro)
         self._prev_stamp = pair.stamp_ns
         self.frames.append(frame)
         self.statuses[frame.status] = self.statuses.get(frame.status, 0) + 1

@@ -100,7 +100,7 @@ def run_vo(seq: RenderedSequence, use_imu: bool = True, config: VoConfig | None 
                 attitude = gravity_attitude(accel, yaw_rad=_yaw(frame.pose_world_head))
         t0 = time.perf_counter()
         out = vo.process(frame.stamp_ns, frame.left, frame.right, imu_rotation=rotation,
-                         attitude_world_imu=attitude)
+                         attitude_world_imu=attitude, inertial=gyro)
         times.append(time.perf_counter() - t0)
         frames.append(out)
         prev_stamp = frame.stamp_ns

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from headrig.benchmarks import textured_room as tr
 from headrig.benchmarks import vo_sequences as seqs
 from headrig.fusion import metrics
-from headrig.fusion.vo import GyroIntegrator, gravity_attitude
+from headrig.fusion.vo import GyroIntegrator, VoConfig, gravity_attitude
 from headrig.messages import ImuSample
 
 
@@ -67,8 +67,11 @@ def test_fast_glance_needs_the_imu_and_is_flagged_without_it(vga_glance: seqs.Re
     assert np.trace(blind.frames[i].covariance[:3, :3]) > np.trace(blind.frames[i - 1].covariance[:3, :3])
 
 
-def test_blind_frames_fall_back_to_imu_rotation(qvga_walk: seqs.RenderedSequence) -> None:
-    blank = range(40, 44)
+@pytest.mark.parametrize("translation", ["zero", "inertial"])
+def test_blind_frames_fall_back_to_imu_rotation(qvga_walk: seqs.RenderedSequence, translation: str) -> None:
+    import dataclasses
+
+    blank = range(40, 46)
 
     def cover_lens(i: int, frame: tr.StereoFrame) -> tr.StereoFrame:
         if i in blank:  # lens covered: a flat grey image has nothing to track
@@ -76,18 +79,29 @@ def test_blind_frames_fall_back_to_imu_rotation(qvga_walk: seqs.RenderedSequence
             return tr.StereoFrame(frame.stamp_ns, grey, grey, frame.pose_world_head)
         return frame
 
-    run = seqs.run_vo(qvga_walk, use_imu=True, frame_hook=cover_lens)
+    config = dataclasses.replace(VoConfig(), fallback_translation=translation)
+    run = seqs.run_vo(qvga_walk, use_imu=True, config=config, frame_hook=cover_lens)
     statuses = [f.status for f in run.frames]
     assert [statuses[i] for i in blank] == ["imu_fallback"] * len(blank)
+    assert all(run.frames[i].reason for i in blank)
     assert all(s in ("ok", "init") for i, s in enumerate(statuses) if i not in blank and i != blank[-1] + 1)
     gt = run.ground_truth.matrices()
     est = run.estimate.matrices()
     for i in blank:
         d_est = np.linalg.inv(est[i - 1]) @ est[i]
         d_gt = np.linalg.inv(gt[i - 1]) @ gt[i]
-        assert np.linalg.norm(d_est[:3, 3]) < 1e-9  # zero translation, as documented
         assert Rotation.from_matrix(d_est[:3, :3] @ d_gt[:3, :3].T).magnitude() < np.radians(0.3)  # IMU rotation
+        if translation == "zero":
+            assert np.linalg.norm(d_est[:3, 3]) < 1e-9  # zero translation of the head, as asked
         assert np.trace(run.frames[i].covariance[:3, :3]) > np.trace(run.frames[blank[0] - 1].covariance[:3, :3])
+    # over the 0.2 s outage the walker moves ~25 cm: dead reckoning keeps most of it, zero loses it all
+    a, b = blank[0] - 1, blank[-1]
+    moved_gt = np.linalg.norm(gt[b][:3, 3] - gt[a][:3, 3])
+    moved_est = np.linalg.norm(est[b][:3, 3] - est[a][:3, 3])
+    if translation == "inertial":
+        assert abs(moved_est - moved_gt) < 0.3 * moved_gt
+    else:
+        assert moved_est < 0.02
     # it recovers: tracking restarts on the next textured frame and the rest of the walk is tracked
     assert statuses[-1] == "ok"
 
@@ -103,6 +117,30 @@ def test_gyro_integrator_constant_rate_and_gaps() -> None:
     assert gyro.rotation(0, 0) is not None
     assert gyro.rotation(100_000_000, 5_000_000_000) is None  # not covered: no guessing
     np.testing.assert_allclose(gyro.mean_accel(1_000_000_000), [0, 0, 9.81])
+
+
+def test_preintegration_recovers_a_known_motion() -> None:
+    # world: constant acceleration a while turning at a constant rate about z; the IMU reads f = Rᵀ(a - g)
+    rate = np.array([0.0, 0.0, 0.8])
+    accel_world = np.array([0.5, -0.2, 0.1])
+    g = np.array([0.0, 0.0, -9.80665])
+    gyro = GyroIntegrator()
+    dt_ns = 2_000_000  # 500 Hz keeps the sample-hold error small
+    for k in range(600):
+        r = Rotation.from_rotvec(rate * k * dt_ns * 1e-9)
+        f = r.inv().apply(accel_world - g)
+        gyro.add(ImuSample(k * dt_ns, "imu", tuple(f.tolist()), tuple(rate.tolist())))
+    t0, t1 = 100 * dt_ns, 500 * dt_ns
+    pre = gyro.preintegrate(t0, t1)
+    assert pre is not None
+    rot, dv, dp = pre
+    span = (t1 - t0) * 1e-9
+    r0 = Rotation.from_rotvec(rate * t0 * 1e-9)
+    np.testing.assert_allclose(rot.as_rotvec(), rate * span, atol=1e-9)
+    # v1 - v0 = g Δt + R0 Δv and p1 - p0 - v0 Δt = ½ g Δt² + R0 Δp, with the true a
+    np.testing.assert_allclose(g * span + r0.apply(dv), accel_world * span, atol=5e-3)
+    np.testing.assert_allclose(0.5 * g * span**2 + r0.apply(dp), 0.5 * accel_world * span**2, atol=2e-3)
+    assert gyro.preintegrate(t0, 10**10) is None
 
 
 def test_gravity_attitude_levels_the_world() -> None:
