@@ -277,6 +277,9 @@ def add_arguments(parser: Any) -> None:
                              "/vo/odometry of its own)")
     parser.add_argument("--vo-no-imu", action="store_true",
                         help="visual odometry without the IMU (no rotation prior, prediction or attitude)")
+    parser.add_argument("--vo-fallback", choices=("inertial", "zero"), default="inertial",
+                        help="translation of a frame vision cannot solve: inertial dead reckoning (up to "
+                             "1.5 s) or zero; either way flagged imu_fallback with an inflated covariance")
     parser.add_argument("--trajectory", metavar="OUT.tum", default=None,
                         help="write the visual odometry trajectory (world → head) in TUM format")
 
@@ -299,7 +302,8 @@ def create(args: argparse.Namespace) -> OdometryStage | None:
         return None
     if mode == "auto" and not trajectory and not _log_wants_vo(getattr(args, "log", [])):
         return None
-    config = VoConfig(use_imu=not getattr(args, "vo_no_imu", False))
+    config = VoConfig(use_imu=not getattr(args, "vo_no_imu", False),
+                      fallback_translation=getattr(args, "vo_fallback", "inertial"))
     return OdometryStage(config, trajectory_path=trajectory)
 
 

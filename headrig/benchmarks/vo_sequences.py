@@ -164,6 +164,65 @@ def write_sequence_log(path: str, scene_name: str, seed: int, resolution: str = 
     return str(write_log(path, envelopes()))
 
 
+def evaluate_log(path: str, use_imu: bool = True, config: VoConfig | None = None) -> dict[str, Any]:
+    """Run the VO node over a recording with ``/ground_truth/pose`` and grade it (``headrig eval``'s
+    report plus fallback counts and the Sim(3) scale as a diagnostic)."""
+    import dataclasses
+
+    from headrig.odometry import OdometryStage
+    from headrig.replay import read_log
+
+    cv2.setNumThreads(1)
+    cfg = dataclasses.replace(config or VoConfig(), use_imu=use_imu)
+    stage = OdometryStage(cfg)
+    gt = []
+    out: list[Any] = []
+    t0 = time.process_time()
+    for env in read_log(path):
+        if env.topic == "/ground_truth/pose":
+            gt.append(env.message)
+        if not use_imu and env.topic.startswith("/imu"):
+            continue
+        stage.handle(env, out.append)
+    stage.close(out.append)
+    cpu = time.process_time() - t0
+    ref = metrics.Trajectory(np.array([p.stamp_ns for p in gt]), np.array([p.position_m for p in gt]),
+                             np.array([p.orientation_xyzw for p in gt]))
+    est = stage.trajectory()
+    rep = metrics.evaluate(ref, est)
+    r, e = metrics.associate_interpolated(ref, est)
+    sim3 = metrics.ate(r, e, "sim3")
+    rep["fallback_frames"] = sum(v for k, v in stage.statuses.items() if k not in ("ok", "init"))
+    rep["keyframes"] = sum(f.keyframe for f in stage.frames)
+    rep["ms_per_frame_median"] = 1e3 * cpu / max(len(stage.frames), 1)
+    rep["sim3_scale"] = sim3.alignment.scale if sim3.alignment else float("nan")
+    return rep
+
+
+def run_sim_walk(scene: str, seed: int, resolution: str, duration_s: float = 20.0,
+                 cache_dir: str = "/tmp/headrig-vo-sim") -> list[dict[str, Any]]:
+    """Simulate a ``walk`` (cached by its arguments), run the VO with the IMU on and off, one row each."""
+    from pathlib import Path
+
+    from headrig.sim.simulation import Simulation
+
+    root = Path(__file__).resolve().parents[2] / "recordings"
+    scene_path = Path(scene) if scene.endswith(".toml") else root / f"{scene}.toml"
+    cache = Path(cache_dir)
+    cache.mkdir(parents=True, exist_ok=True)
+    log = cache / f"walk-{scene_path.stem}-{resolution}-seed{seed}-{duration_s:g}s.mcap"
+    if not log.exists():
+        sim = Simulation.from_files(scene_path, mode="walk", seed=seed, resolution=resolution,
+                                    duration_s=duration_s)
+        sim.write(log)
+    rows = []
+    for imu in ("on", "off"):
+        rep = evaluate_log(str(log), use_imu=(imu == "on"))
+        rows.append({"scene": scene_path.stem, "resolution": resolution, "seed": seed, "imu": imu,
+                     **_summary(rep), "sim3_scale": round(rep["sim3_scale"], 4)})
+    return rows
+
+
 def _yaw(pose: RigidTransform) -> float:
     """Heading of the head's x axis (what a magnetometer-aided attitude would give)."""
     x = pose.rotation[:, 0]
@@ -192,9 +251,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--imu", choices=("on", "off", "both"), default="both")
     parser.add_argument("--table", action="store_true", help="also print a markdown table")
+    parser.add_argument("--sim", action="store_true",
+                        help="the simulator's walk (scenes from recordings/: office, hall) instead of the "
+                             "textured-room renderer")
     args = parser.parse_args(argv)
     rows = []
-    for scene in args.scene or ["room", "hall"]:
+    if args.sim:
+        for scene in args.scene or ["office", "hall"]:
+            for res in args.resolution or ["qvga", "vga"]:
+                for seed in args.seed or [1, 2, 3]:
+                    for row in run_sim_walk(scene, seed, res, args.duration):
+                        rows.append(row)
+                        print(json.dumps(row), flush=True)
+    for scene in [] if args.sim else (args.scene or ["room", "hall"]):
         for res in args.resolution or ["qvga", "vga"]:
             for seed in args.seed or [0, 1, 2]:
                 seq = render_sequence(scene, seed, res, args.duration)
