@@ -25,6 +25,7 @@ DEVICE_KINDS: dict[str, str] = {
     "imu": "headrig.drivers.imu.device:ImuDevice",
     "remote": "headrig.drivers.remote.device:RemoteDevice",
     "stereo": "headrig.drivers.stereo.device:StereoDevice",
+    "depth": "headrig.drivers.depth.device:DepthDevice",
 }
 
 #: subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int`` (and a docstring = help)

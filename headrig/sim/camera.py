@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -26,6 +27,9 @@ from headrig.sim.scene import CameraModel, DepthModel
 from headrig.sim.textures import MaterialLibrary
 from headrig.sim.trajectory import Trajectory
 from headrig.sim.world import World, WorldState
+
+if TYPE_CHECKING:
+    from headrig.calibration_io import StereoCalibration
 
 RESOLUTIONS = {"qvga": (320, 240), "vga": (640, 480)}
 FPS = {"qvga": 30.0, "vga": 15.0}
@@ -398,6 +402,7 @@ class StereoRenderer:
         self.right_sensor = ColourSensor(self.intr, model, np.random.default_rng(rng.integers(1 << 62)),
                                          mismatch, blur_scale)
         self.gain = 1.0
+        self._calibration: StereoCalibration | None = None
         self._last_t: float | None = None
         self.last_depth_left: np.ndarray | None = None
         self.last_render_left: Render | None = None
@@ -444,23 +449,25 @@ class StereoRenderer:
         self._last_t = t_s
         self.gain = float(np.clip(self.gain + alpha * (want - self.gain), 0.25 * base, 8.0 * base))
 
-    def camera_infos(self) -> tuple[dict, dict]:
-        """Calibration of both cameras as ROS ``sensor_msgs/CameraInfo`` fields (K, D, R, P row-major)."""
-        k, d = self.intr.k, self.intr.dist
-        # right camera in the left camera frame: p_left = R_lr p_right + t_lr
-        r_lr = self.right_rot
-        t_lr = np.array([self.model.baseline_mm, 0.0, 0.0])
-        # OpenCV wants the left→right transform: p_right = R p_left + T
-        r = r_lr.T
-        tvec = -(r_lr.T @ t_lr).reshape(3, 1) / 1000.0
-        size = (self.intr.width, self.intr.height)
-        r1, r2, p1, p2, _q, _a, _b = cv2.stereoRectify(k, d, k, d, size, r, tvec, flags=cv2.CALIB_ZERO_DISPARITY,
-                                                       alpha=0)
-        base = {"width": self.intr.width, "height": self.intr.height, "distortion_model": "plumb_bob",
-                "d": tuple(float(x) for x in d), "k": tuple(float(x) for x in k.ravel())}
-        left = dict(base, r=tuple(float(x) for x in r1.ravel()), p=tuple(float(x) for x in p1.ravel()))
-        right = dict(base, r=tuple(float(x) for x in r2.ravel()), p=tuple(float(x) for x in p2.ravel()))
-        return left, right
+    @property
+    def calibration(self) -> StereoCalibration:
+        """The head's exact calibration (what the stereo driver publishes for a twin): both cameras' K and
+        plumb-bob D, and ``[R|T]`` mapping left-camera points into the right camera."""
+        from headrig.calibration_io import CameraModel as CalibCamera
+        from headrig.calibration_io import StereoCalibration
+
+        if self._calibration is None:
+            k, d = self.intr.k, self.intr.dist
+            # right camera in the left camera frame: p_left = R_lr p_right + t_lr; OpenCV's [R|T] is the inverse
+            r_lr = self.right_rot
+            t_lr = np.array([self.model.baseline_mm, 0.0, 0.0]) / 1000.0
+            cam = CalibCamera(self.intr.width, self.intr.height, k.copy(), np.asarray(d, float).copy(), "plumb_bob",
+                              "left")
+            right = CalibCamera(self.intr.width, self.intr.height, k.copy(), np.asarray(d, float).copy(),
+                                "plumb_bob", "right")
+            self._calibration = StereoCalibration(cam, right, r_lr.T, -(r_lr.T @ t_lr),
+                                                  source="simulated head (exact)").with_rectification()
+        return self._calibration
 
 
 # --------------------------------------------------------------------------- depth camera

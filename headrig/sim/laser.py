@@ -15,6 +15,10 @@ Each reading (integer mm, as the sensor reports it):
   straddles a depth step and the two echoes disagree (else a *mixed* reading between them, the URG's
   well-known veiling effect); **18** object inside the 20 mm dead zone ("too close", a saturated echo);
   **19** steps outside 44..725, which the sensor cannot measure.
+
+The model stops at those raw values: the simulator hands them to the URG twin, which encodes them as SCIP
+2.0 MD replies, and the URG driver's decoder turns the bytes into LaserScans (:mod:`headrig.sim.devices`),
+so simulated scans carry exactly the REP-117 ranges and error codes a live driver publishes.
 """
 
 from __future__ import annotations
@@ -24,18 +28,19 @@ from collections.abc import Callable
 
 import numpy as np
 
+from headrig.drivers.urg.protocol import URG_04LX
 from headrig.sim.geometry import cast_plane_rays
 from headrig.sim.rig import Mount
 from headrig.sim.scene import LaserModel
 from headrig.sim.trajectory import Trajectory
 from headrig.sim.world import World, WorldState
 
-STEPS_PER_REV = 1024
-FRONT_STEP = 384
+STEPS_PER_REV = URG_04LX.ares
+FRONT_STEP = URG_04LX.afrt
 LAST_STEP = 768
-FIRST_MEASURABLE = 44
-LAST_MEASURABLE = 725
-SCAN_PERIOD_S = 0.1
+FIRST_MEASURABLE = URG_04LX.amin
+LAST_MEASURABLE = URG_04LX.amax
+SCAN_PERIOD_S = URG_04LX.scan_period_ns / 1e9
 STEP_TIME_S = SCAN_PERIOD_S / STEPS_PER_REV
 
 CODE_NO_RETURN = 0
@@ -157,17 +162,3 @@ class UrgRangeSource:
         steps = np.arange(len(r))
         out[(steps < FIRST_MEASURABLE) | (steps > LAST_MEASURABLE)] = CODE_UNMEASURABLE
         return out
-
-
-def raw_to_ranges(raw: np.ndarray, model: LaserModel | None = None) -> np.ndarray:
-    """REP-117 ranges (float32 mm) of raw URG values: error codes become ±inf / NaN.
-
-    The simulator's own conversion, used until the URG driver's decoder is available: 0 → +inf (no
-    return), 18 → −inf (too close), other codes → NaN.
-    """
-    raw = np.asarray(raw)
-    out = raw.astype(np.float32)
-    out[raw < 20] = np.nan
-    out[raw == CODE_NO_RETURN] = np.inf
-    out[raw == CODE_TOO_CLOSE] = -np.inf
-    return out

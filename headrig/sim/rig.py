@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from headrig.config import DeviceConfig, ModesConfig, dataclass_from_table, load_toml
+from headrig.config import DeviceConfig, ModesConfig, RigConfig, dataclass_from_table, load_toml, parse_rig
 from headrig.errors import ConfigError
-from headrig.messages import FrameTransform, TransformBatch
+from headrig.messages import FrameTransform
 
 DEFAULT_SIM_RIG_TOML = """
 [rig]
@@ -84,21 +84,6 @@ KEY_R = "record_toggle"
 KEY_S = "snapshot"
 """
 
-#: Linux input key codes (linux/input-event-codes.h) of the keys a remote may use
-KEY_CODES: dict[str, int] = {
-    "KEY_ESC": 1, "KEY_1": 2, "KEY_2": 3, "KEY_3": 4, "KEY_4": 5, "KEY_5": 6, "KEY_6": 7, "KEY_7": 8,
-    "KEY_8": 9, "KEY_9": 10, "KEY_0": 11, "KEY_Q": 16, "KEY_W": 17, "KEY_E": 18, "KEY_R": 19, "KEY_T": 20,
-    "KEY_A": 30, "KEY_S": 31, "KEY_D": 32, "KEY_ENTER": 28, "KEY_SPACE": 57, "KEY_B": 48, "KEY_N": 49,
-    "KEY_M": 50, "KEY_F1": 59, "KEY_F2": 60, "KEY_F3": 61, "KEY_F4": 62, "KEY_F5": 63, "KEY_F6": 64,
-    "KEY_F7": 65, "KEY_F8": 66, "KEY_F9": 67, "KEY_F10": 68, "KEY_UP": 103, "KEY_PAGEUP": 104,
-    "KEY_LEFT": 105, "KEY_RIGHT": 106, "KEY_DOWN": 108, "KEY_PAGEDOWN": 109, "KEY_VOLUMEDOWN": 114,
-    "KEY_VOLUMEUP": 115, "KEY_NEXT": 407, "KEY_PREVIOUS": 412, "KEY_PLAYPAUSE": 164, "KEY_NEXTSONG": 163,
-    "KEY_PREVIOUSSONG": 165, "BTN_LEFT": 272, "BTN_RIGHT": 273, "BTN_SOUTH": 304, "BTN_A": 304,
-    "BTN_EAST": 305, "BTN_B": 305, "BTN_NORTH": 307, "BTN_X": 307, "BTN_WEST": 308, "BTN_Y": 308,
-    "BTN_MODE": 316, "BTN_1": 257, "BTN_2": 258,
-}
-
-
 def rpy_matrix(rpy_deg: tuple[float, float, float] | list[float]) -> np.ndarray:
     """R = Rz(yaw) · Ry(pitch) · Rx(roll) from (roll, pitch, yaw) in degrees."""
     r, p, y = np.radians(np.asarray(rpy_deg, dtype=float))
@@ -151,6 +136,12 @@ class SimRig:
     buttons: Mapping[str, str] = field(default_factory=dict)
     source: str = ""
     table: Mapping[str, Any] = field(default_factory=dict)
+    #: the whole rig as the daemon loads it (device options checked by their drivers)
+    config: RigConfig = field(default_factory=RigConfig)
+
+    @property
+    def modes(self) -> ModesConfig:
+        return self.config.modes
 
     def key_for(self, mode: str) -> str:
         try:
@@ -160,19 +151,14 @@ class SimRig:
                               f"([modes.buttons] maps {dict(self.buttons)})") from None
 
     def laser_topic(self, dev: SimDevice) -> str:
-        return f"/laser/{dev.config.name}/scan"
+        """The scan topic the URG driver publishes for ``dev`` (its ``topic`` option, else from its name)."""
+        from headrig.drivers.urg.driver import default_topic
 
-    def transforms(self, stamp_ns: int, baseline_mm: float, right_rot: np.ndarray) -> TransformBatch:
-        """``/tf_static``: every sensor frame in ``head`` (the right camera from the stereo calibration)."""
-        out = []
-        for dev in (self.stereo, *self.lasers, self.imu, self.depth):
-            if dev is None:
-                continue
-            out.append(dev.mount.transform(stamp_ns))
-        if self.stereo is not None:
-            right = right_camera_mount(self.stereo.mount, baseline_mm, right_rot)
-            out.append(right.transform(stamp_ns))
-        return TransformBatch(tuple(out), static=True)
+        return str(dev.config.options.get("topic") or default_topic(dev.config.name))
+
+    @property
+    def devices(self) -> tuple[SimDevice, ...]:
+        return tuple(d for d in (self.stereo, *self.lasers, self.imu, self.remote, self.depth) if d is not None)
 
 
 def right_camera_mount(left: Mount, baseline_mm: float, right_rot: np.ndarray) -> Mount:
@@ -209,10 +195,14 @@ def parse_sim_rig(table: Mapping[str, Any], source: str = "rig") -> SimRig:
         if len(by_kind.get(kind, [])) > 1:
             raise ConfigError(f"{source}: the simulator drives one {kind} device, found "
                               f"{len(by_kind[kind])}")
+    from headrig.drivers.remote.protocol import key_code
+
     buttons: dict[str, str] = {}
     for key, action in modes.buttons.items():
-        if key not in KEY_CODES:
-            raise ConfigError(f"{source}: [modes.buttons] key {key!r} is not a known Linux key name")
+        try:
+            key_code(key)
+        except KeyError:
+            raise ConfigError(f"{source}: [modes.buttons] key {key!r} is not a known Linux key name") from None
         buttons.setdefault(action, key)
     name = table.get("rig", {}).get("name", "headrig")
 
@@ -221,7 +211,8 @@ def parse_sim_rig(table: Mapping[str, Any], source: str = "rig") -> SimRig:
         return items[0] if items else None
 
     return SimRig(name=str(name), stereo=one("stereo"), lasers=tuple(by_kind.get("urg", [])), imu=one("imu"),
-                  remote=one("remote"), depth=one("depth"), buttons=buttons, source=source, table=table)
+                  remote=one("remote"), depth=one("depth"), buttons=buttons, source=source, table=table,
+                  config=parse_rig(table, source))
 
 
 def load_sim_rig(path: str | Path | None = None) -> SimRig:

@@ -15,9 +15,7 @@ byte for byte). Device clocks drift against it like real crystals.
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,26 +25,13 @@ import numpy as np
 
 from headrig.bus import Envelope
 from headrig.errors import ConfigError
-from headrig.messages import (
-    DIAG_OK,
-    CameraInfo,
-    DepthImage,
-    Diagnostics,
-    DiagnosticStatus,
-    ImuSample,
-    LaserScan,
-    MagneticField,
-    ModeChange,
-    PoseStamped,
-    RemoteEvent,
-    StereoFramePair,
-)
+from headrig.messages import DIAG_OK, Diagnostics, DiagnosticStatus, PoseStamped
 from headrig.sim import laser as urg
 from headrig.sim.behaviour import Session, build_session
 from headrig.sim.camera import DepthRenderer, StereoRenderer
 from headrig.sim.groundtruth import ground_truth
 from headrig.sim.imu import ImuSource
-from headrig.sim.rig import KEY_CODES, SimRig, load_sim_rig, matrix_to_quat_xyzw
+from headrig.sim.rig import SimRig, load_sim_rig, matrix_to_quat_xyzw
 from headrig.sim.scene import Scene, load_scene
 from headrig.sim.world import World
 
@@ -144,158 +129,59 @@ class Simulation:
     def _ns(self, t_s: float) -> int:
         return self.t0_ns + round(t_s * 1e9)
 
-    def _latency(self, rng: np.random.Generator, mean_ms: float, jitter_ms: float) -> int:
-        # transport latency is never below a floor; its tail is one-sided (a gamma-ish spread)
-        extra = abs(rng.normal(0.0, jitter_ms))
-        return round(max(mean_ms - jitter_ms, 0.2) * 1e6 + extra * 1e6)
+    @property
+    def t_end_ns(self) -> int:
+        return self._ns(self.duration_s)
 
-    def _laser_stream(self, name: str) -> Iterator[tuple[int, int, str, Any]]:
-        src = self.sources.lasers[name]
-        dev = next(d for d in self.rig.lasers if d.config.name == name)
-        topic = self.rig.laser_topic(dev)
-        m = self.scene.sensors.laser
-        rng = _rng(self.seed, f"laser-timing:{name}")
-        drift = rng.normal(0.0, m.clock_drift_sigma_ppm) * 1e-6
-        phase = float(rng.uniform(0.0, urg.SCAN_PERIOD_S))
-        counter0 = int(rng.integers(0, 1 << 23))
-        period = urg.SCAN_PERIOD_S * (1.0 + drift)
-        timing = self.scene.sensors.timing
-        n = int((self.duration_s - phase - urg.SCAN_PERIOD_S) / period) + 1
-        first = urg.FIRST_MEASURABLE
-        last = urg.LAST_MEASURABLE
-        angles = urg.step_angles_rad()
-        last_arrival = 0
-        for k in range(max(n, 0)):
-            t_step0 = phase + k * period
-            raw = src.scan(t_step0)
-            values = raw[first:last + 1]
-            ranges = urg.raw_to_ranges(values)
-            codes = np.where(values < 20, values, 0).astype(np.uint16)
-            stamp = self._ns(t_step0)
-            done = t_step0 + (urg.LAST_STEP + 1) * urg.STEP_TIME_S
-            arrival = max(self._ns(done) + self._latency(rng, timing.laser_latency_ms, timing.laser_jitter_ms),
-                          last_arrival + 1)
-            last_arrival = arrival
-            device_ms = (counter0 + int(t_step0 * 1000.0 * (1.0 + drift))) % (1 << 24)
-            scan = LaserScan(
-                stamp_ns=stamp, frame_id=dev.config.frame_id, angle_min_rad=float(angles[first]),
-                angle_increment_rad=2 * math.pi / urg.STEPS_PER_REV, ranges_mm=ranges,
-                range_min_mm=m.range_min_mm, range_max_mm=m.range_max_mm, time_increment_s=urg.STEP_TIME_S,
-                scan_time_s=urg.SCAN_PERIOD_S, seq=k, device_time_ms=device_ms, error_codes=codes)
-            yield (arrival, 1, topic, scan)
+    def device_streams(self) -> list[Any]:
+        """One virtual-time device (a :mod:`headrig.sim.devices` object) per rig device, in rig order."""
+        from headrig.sim import devices as sd
 
-    def _imu_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        src = self.sources.imu
-        if src is None or self.rig.imu is None:
-            return
-        m = self.scene.sensors.imu
-        rng = _rng(self.seed, "imu-timing")
-        drift = rng.normal(0.0, m.clock_drift_sigma_ppm) * 1e-6
-        dt = (1.0 / m.rate_hz) * (1.0 + drift)
-        timing = self.scene.sensors.timing
-        frame = self.rig.imu.config.frame_id
-        noise = src.noise_summary()
-        acov = tuple(float(x) for x in (np.eye(3) * noise["accel_white_mps2"] ** 2).ravel())
-        gcov = tuple(float(x) for x in (np.eye(3) * noise["gyro_white_radps"] ** 2).ravel())
-        mcov = tuple(float(x) for x in (np.eye(3) * noise["mag_noise_uT"] ** 2).ravel())
-        n = int(self.duration_s / dt)
-        last = 0
-        for k in range(n):
-            t = k * dt
-            accel, gyro, mag = src.sample(t)
-            stamp = self._ns(t)
-            arrival = max(stamp + self._latency(rng, timing.imu_latency_ms, timing.imu_jitter_ms), last + 1)
-            last = arrival
-            dev_ns = round(k * (1e9 / m.rate_hz))
-            yield (arrival, 2, "/imu/data", ImuSample(
-                stamp, frame, tuple(map(float, accel)), tuple(map(float, gyro)), seq=k,  # type: ignore[arg-type]
-                device_time_ns=dev_ns, accel_covariance=acov, gyro_covariance=gcov))
-            yield (arrival, 3, "/imu/mag", MagneticField(stamp, frame, tuple(map(float, mag)), seq=k,  # type: ignore[arg-type]
-                                                         device_time_ns=dev_ns, covariance=mcov))
+        s, rig = self.scene, self.rig
+        timing = s.sensors.timing
+        t0, t1 = self.t0_ns, self.t_end_ns
+        out: list[Any] = []
+        order = 2
+        for i, dev in enumerate(rig.lasers):
+            out.append(sd.SimUrg(dev.config, self.sources.lasers[dev.config.name], s.sensors.laser, timing,
+                                 _rng(self.seed, f"urg-twin:{dev.config.name}"), t0, t1, f"H{i + 1:07d}", order))
+            order += 2
+        if rig.imu is not None and self.sources.imu is not None:
+            out.append(sd.SimImu(rig.imu.config, self.sources.imu.sample, s.sensors.imu, timing,
+                                 _rng(self.seed, "imu-twin"), t0, t0, t1, order))
+            order += 2
+        if rig.remote is not None:
+            presses = self.sources.remote_events(t0, t1 + 1)
+            out.append(sd.SimRemote(rig.remote.config, presses, sd.remote_keys(dict(rig.modes.buttons)), rig.modes,
+                                    timing, _rng(self.seed, "remote-timing"), self.mono_offset_ns, order,
+                                    rig.source or "rig"))
+            order += 2
+        if rig.stereo is not None and self.sources.stereo is not None:
+            out.append(sd.SimStereo(rig.stereo.config, self.sources.stereo, s.sensors.camera, timing,
+                                    _rng(self.seed, "stereo-timing"), t0, t1, self.mono_offset_ns, order))
+            order += 2
+        if rig.depth is not None and self.sources.depth is not None:
+            windows = [(self._ns(seg.start_s), self._ns(seg.end_s)) for seg in self.session.segments
+                       if seg.mode in s.sensors.depth.enabled_modes]
+            out.append(sd.SimDepth(rig.depth.config, self.sources.depth, s.sensors.depth,
+                                   _rng(self.seed, "depth-timing"), windows, self.mono_offset_ns, order))
+        return out
 
-    def _stereo_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        st = self.sources.stereo
-        if st is None or self.rig.stereo is None:
-            return
-        m = self.scene.sensors.camera
-        rng = _rng(self.seed, "stereo-timing")
-        timing = self.scene.sensors.timing
-        left_info, right_info = st.camera_infos()
-        left_frame = self.rig.stereo.config.frame_id
-        period = 1.0 / st.fps
-        n = int((self.duration_s - period / 2) / period)
-        dropped = 0
-        last = 0
-        for k in range(max(n, 0)):
-            t = period / 2 + k * period
-            if k > 0 and rng.random() < m.drop_per_1000 / 1000.0:
-                dropped += 1
-                continue
-            left, right = st.render(t)
-            stamp = self._ns(t)
-            arrival = max(stamp + self._latency(rng, timing.camera_latency_ms, timing.camera_jitter_ms), last + 1)
-            last = arrival
-            yield (arrival, 4, "/stereo/left/camera_info", CameraInfo(stamp, left_frame, **left_info))
-            yield (arrival, 5, "/stereo/right/camera_info", CameraInfo(stamp, "camera_right", **right_info))
-            yield (arrival, 6, "/stereo", StereoFramePair(stamp, left, right, "rgb8", seq=k,
-                                                          device_time_ns=round(t * 1e9),
-                                                          left_frame_id=left_frame, right_frame_id="camera_right",
-                                                          dropped_before=dropped))
-            dropped = 0
+    @property
+    def mono_offset_ns(self) -> int:
+        """Host UNIX time minus the host's monotonic clock (the machine booted an hour before the session)."""
+        return self.t0_ns - 3600 * 10**9
 
-    def _depth_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        dr = self.sources.depth
-        if dr is None or self.rig.depth is None:
-            return
-        m = self.scene.sensors.depth
-        info = dr.camera_info()
-        frame = self.rig.depth.config.frame_id
-        rng = _rng(self.seed, "depth-timing")
-        period = 1.0 / m.rate_hz
-        seq = 0
-        last = 0
-        for seg in self.session.segments:
-            if seg.mode not in m.enabled_modes:
-                continue
-            k0 = math.ceil(seg.start_s / period)
-            k1 = int(seg.end_s / period)
-            for k in range(k0, k1 + 1):
-                t = k * period
-                depth = dr.render(t)
-                stamp = self._ns(t)
-                arrival = max(stamp + self._latency(rng, 25.0, 4.0), last + 1)
-                last = arrival
-                yield (arrival, 7, "/depth/camera_info", CameraInfo(stamp, frame, **info))
-                yield (arrival, 8, "/depth/image", DepthImage(stamp, frame, depth, "16UC1", seq=seq))
-                seq += 1
+    def static_messages(self, devices: list[Any]) -> list[tuple[str, Any]]:
+        """What the daemon latches at start: ``/tf_static`` from the rig's extrinsics, then each device's own."""
+        from headrig.daemon import static_transforms
 
-    def _remote_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        if self.rig.remote is None:
-            return
-        rng = _rng(self.seed, "remote-timing")
-        timing = self.scene.sensors.timing
-        keys = sorted(set(self.rig.buttons.values()), key=lambda k: KEY_CODES[k])
-        actions = {key: action for action, key in self.rig.buttons.items()}
-        state = dict.fromkeys(keys, 0)
-        mode = "idle"
-        name = self.rig.remote.config.name
-        last = 0
-        for seq, press in enumerate(self.session.presses):
-            stamp = self._ns(press.t_s)
-            arrival = max(stamp + self._latency(rng, timing.remote_latency_ms, timing.remote_jitter_ms), last + 1)
-            last = arrival
-            state[press.key] = press.value
-            yield (arrival, 9, "/remote/joy", RemoteEvent(
-                stamp, KEY_CODES[press.key], press.key, press.value, seq=seq, device=name,
-                button_names=tuple(keys), buttons=tuple(state[k] for k in keys),
-                button_codes=tuple(KEY_CODES[k] for k in keys)))
-            action = actions.get(press.key, "")
-            # the mode manager switches as the press arrives (a second press of a mode's button marks a
-            # frame, e.g. the table's end frame, and keeps the mode)
-            if press.value == 1 and action and action not in ("record_toggle", "snapshot") and action != mode:
-                yield (arrival + 200_000, 10, "/headrig/mode",
-                       ModeChange(arrival + 200_000, action, mode, reason=f"remote {press.key}"))
-                mode = action
+        out: list[tuple[str, Any]] = [("/tf_static", static_transforms(self.rig.config, self.t0_ns))]
+        for dev in devices:
+            static = getattr(dev, "static_messages", None)
+            if static is not None:
+                out += static(self.t0_ns)
+        return out
 
     def _ground_truth_stream(self) -> Iterator[tuple[int, int, str, Any]]:
         n = int(self.duration_s * GROUND_TRUTH_RATE_HZ) + 1
@@ -305,24 +191,23 @@ class Simulation:
             stamp = self._ns(t)
             yield (stamp, 0, "/ground_truth/pose", PoseStamped(stamp, "world", pos, quat))
 
-    def _diagnostics_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        for k in range(1, int(self.duration_s) + 1):
-            stamp = self._ns(float(k))
-            statuses = [DiagnosticStatus(f"headrig/device/{dev.config.name}", DIAG_OK, "streaming (simulated)",
-                                         dev.config.name, (("kind", dev.config.kind), ("url", dev.config.url)))
-                        for dev in (self.rig.stereo, *self.rig.lasers, self.rig.imu, self.rig.remote)
-                        if dev is not None]
-            yield (stamp, 11, "/diagnostics", Diagnostics(stamp, tuple(statuses)))
+    def _diagnostics_stream(self, devices: list[Any]) -> Iterator[tuple[int, int, str, Any]]:
+        period = max(0.05, self.rig.config.diagnostics_period_s)
+        for k in range(1, int(self.duration_s / period) + 1):
+            stamp = self._ns(k * period)
+            statuses = [DiagnosticStatus(f"headrig/device/{dev.config.name}", DIAG_OK, "streaming",
+                                         dev.config.name, (("kind", dev.config.kind), ("url", dev.config.url),
+                                                           ("simulated", "true")))
+                        for dev in self.rig.devices]
+            yield (stamp, 1, "/diagnostics", Diagnostics(stamp, tuple(statuses)))
 
     def envelopes(self) -> Iterator[Envelope]:
         """Every message of the recording as bus envelopes, in log-time order."""
-        st = self.sources.stereo
-        baseline = self.scene.sensors.camera.baseline_mm
-        right_rot = st.right_rot if st is not None else np.eye(3)
-        yield Envelope("/tf_static", self.rig.transforms(self.t0_ns, baseline, right_rot), self.t0_ns)
-        streams = [self._ground_truth_stream(), self._imu_stream(), self._remote_stream(), self._stereo_stream(),
-                   self._depth_stream(), self._diagnostics_stream()]
-        streams += [self._laser_stream(name) for name in self.sources.lasers]
+        devices = self.device_streams()
+        for topic, message in self.static_messages(devices):
+            yield Envelope(topic, message, self.t0_ns)
+        streams = [self._ground_truth_stream(), self._diagnostics_stream(devices)]
+        streams += [dev.stream() for dev in devices]
         for log_time, _order, topic, msg in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
             yield Envelope(topic, msg, log_time)
 
@@ -354,4 +239,4 @@ def check_mode(scene: Scene, mode: str) -> None:
         raise ConfigError(f"unknown mode {mode!r} (known: {', '.join(MODES)})")
 
 
-__all__ = ["DEFAULT_T0_NS", "Simulation", "Sources", "check_mode", "dataclasses"]
+__all__ = ["DEFAULT_T0_NS", "Simulation", "Sources", "check_mode"]

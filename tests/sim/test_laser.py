@@ -90,8 +90,6 @@ def test_error_codes_no_return_and_too_close():
     # a dark surface at an oblique angle far away reflects too weakly
     raw = src.readings(np.full(n, 4500.0), np.full((2, n), 4500.0), np.full(n, 0.4), np.full(n, 0.05))
     assert np.all(raw[44:726] == urg.CODE_WEAK)
-    ranges = urg.raw_to_ranges(np.array([0, 18, 7, 1234]))
-    assert np.isposinf(ranges[0]) and np.isneginf(ranges[1]) and np.isnan(ranges[2]) and ranges[3] == 1234
 
 
 def test_scan_timing_skews_a_turning_scan(bare_room):

@@ -49,11 +49,12 @@ def test_rendered_pair_triangulates_to_true_depth(resolution):
     left, right = st.render(1.0)
     depth_true = st.last_depth_left
     w, h = RESOLUTIONS[resolution]
-    li, ri = st.camera_infos()
-    k = np.array(li["k"]).reshape(3, 3)
-    d = np.array(li["d"])
-    r1, r2 = np.array(li["r"]).reshape(3, 3), np.array(ri["r"]).reshape(3, 3)
-    p1, p2 = np.array(li["p"]).reshape(3, 4), np.array(ri["p"]).reshape(3, 4)
+    # the camera_info pair the stereo driver publishes for this twin
+    li, ri = st.calibration.camera_infos(0)
+    k = np.array(li.k).reshape(3, 3)
+    d = np.array(li.d)
+    r1, r2 = np.array(li.r).reshape(3, 3), np.array(ri.r).reshape(3, 3)
+    p1, p2 = np.array(li.p).reshape(3, 4), np.array(ri.p).reshape(3, 4)
     m1 = cv2.initUndistortRectifyMap(k, d, r1, p1[:, :3], (w, h), cv2.CV_32FC1)
     m2 = cv2.initUndistortRectifyMap(k, d, r2, p2[:, :3], (w, h), cv2.CV_32FC1)
     gl = cv2.cvtColor(cv2.remap(left, *m1, cv2.INTER_LINEAR), cv2.COLOR_RGB2GRAY)
