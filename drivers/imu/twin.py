@@ -215,6 +215,12 @@ class ImuTwin:
     def close(self) -> None:
         pass
 
+    def due_mono_ns(self, index: int) -> int:
+        """Monotonic time at which sample ``index`` of the current measurement is due behind a port (its
+        acquisition time; a simulator's source can use it to sample the truth at the right instant)."""
+        scale = 1.0 + self.faults.clock_drift_ppm * 1e-6
+        return self._epoch_mono + round((index - self._epoch_index) / (self.rate_hz * scale) * 1e9)
+
     def _due_index(self, mono_ns: int) -> int:
         scale = 1.0 + self.faults.clock_drift_ppm * 1e-6
         elapsed_s = (mono_ns - self._epoch_mono) / 1e9 * scale

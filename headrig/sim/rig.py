@@ -11,7 +11,6 @@ Extrinsics follow :class:`headrig.config.Extrinsics`: ``p_parent = R · p_child 
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from headrig.config import DeviceConfig, ModesConfig, RigConfig, dataclass_from_table, load_toml, parse_rig
+from headrig.config import DeviceConfig, ModesConfig, RigConfig, load_toml, parse_rig
 from headrig.errors import ConfigError
 from headrig.messages import FrameTransform
 
@@ -176,43 +175,42 @@ def _mount(dev: DeviceConfig) -> Mount:
 
 
 def parse_sim_rig(table: Mapping[str, Any], source: str = "rig") -> SimRig:
-    """Read the parts of a rig table the simulator uses (device options are the drivers' to check)."""
-    raw_devices = table.get("device", [])
-    if not isinstance(raw_devices, list):
-        raise ConfigError(f"{source}: 'device' must be an array of tables ([[device]])")
-    devices = []
-    for i, raw in enumerate(raw_devices):
-        dev = dataclass_from_table(DeviceConfig, raw, f"{source}: [[device]] #{i + 1}")
-        if not dev.frame_id:
-            dev = dataclasses.replace(dev, frame_id=dev.name)
-        if dev.enabled:
-            devices.append(dev)
-    modes = dataclass_from_table(ModesConfig, table.get("modes", {}), f"{source}: [modes]")
+    """A rig table as the simulator uses it (loaded and checked as the daemon loads it)."""
+    return sim_rig_from_config(parse_rig(table, source), table)
+
+
+def sim_rig_from_config(config: RigConfig, table: Mapping[str, Any] | None = None) -> SimRig:
+    """The devices of a loaded rig by kind, with their mounts and the button map."""
+    from headrig.drivers.remote.protocol import key_code
+
+    source = config.source or "rig"
     by_kind: dict[str, list[SimDevice]] = {}
-    for dev in devices:
-        by_kind.setdefault(dev.kind, []).append(SimDevice(dev, _mount(dev)))
+    for dev in config.devices:
+        if dev.enabled:
+            by_kind.setdefault(dev.kind, []).append(SimDevice(dev, _mount(dev)))
     for kind in ("stereo", "imu", "remote", "depth"):
         if len(by_kind.get(kind, [])) > 1:
             raise ConfigError(f"{source}: the simulator drives one {kind} device, found "
                               f"{len(by_kind[kind])}")
-    from headrig.drivers.remote.protocol import key_code
-
+    unsupported = sorted(set(by_kind) - {"stereo", "urg", "imu", "remote", "depth"})
+    if unsupported:
+        raise ConfigError(f"{source}: the simulator has no model for device kind {unsupported[0]!r} "
+                          "(it simulates stereo, urg, imu, remote and depth devices)")
     buttons: dict[str, str] = {}
-    for key, action in modes.buttons.items():
+    for key, action in config.modes.buttons.items():
         try:
             key_code(key)
         except KeyError:
             raise ConfigError(f"{source}: [modes.buttons] key {key!r} is not a known Linux key name") from None
         buttons.setdefault(action, key)
-    name = table.get("rig", {}).get("name", "headrig")
 
     def one(kind: str) -> SimDevice | None:
         items = by_kind.get(kind, [])
         return items[0] if items else None
 
-    return SimRig(name=str(name), stereo=one("stereo"), lasers=tuple(by_kind.get("urg", [])), imu=one("imu"),
-                  remote=one("remote"), depth=one("depth"), buttons=buttons, source=source, table=table,
-                  config=parse_rig(table, source))
+    return SimRig(name=config.name, stereo=one("stereo"), lasers=tuple(by_kind.get("urg", [])), imu=one("imu"),
+                  remote=one("remote"), depth=one("depth"), buttons=buttons, source=source, table=table or {},
+                  config=config)
 
 
 def load_sim_rig(path: str | Path | None = None) -> SimRig:

@@ -15,6 +15,7 @@ byte for byte). Device clocks drift against it like real crystals.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -24,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from headrig.bus import Envelope
+from headrig.config import DeviceConfig
 from headrig.errors import ConfigError
 from headrig.messages import DIAG_OK, Diagnostics, DiagnosticStatus, PoseStamped
 from headrig.sim import laser as urg
@@ -92,6 +94,18 @@ class Simulation:
     def duration_s(self) -> float:
         return self.session.duration_s
 
+    @property
+    def imu_rate_hz(self) -> float:
+        """The IMU's output rate: the rig's ``rate_hz`` option when it sets one, else the scene's."""
+        if self.rig.imu is not None and "rate_hz" in self.rig.imu.config.options:
+            return float(self.rig.imu.config.options["rate_hz"])
+        return float(self.scene.sensors.imu.rate_hz)
+
+    def _imu_config(self) -> DeviceConfig:
+        assert self.rig.imu is not None
+        cfg = self.rig.imu.config
+        return dataclasses.replace(cfg, options={**cfg.options, "rate_hz": self.imu_rate_hz})
+
     def _make_sources(self) -> Sources:
         s, rig, ses = self.scene, self.rig, self.session
         lasers = {
@@ -101,8 +115,9 @@ class Simulation:
         }
         imu = None
         if rig.imu is not None:
-            imu = ImuSource(ses.trajectory, rig.imu.mount, s.sensors.imu, s.magnetic, _rng(self.seed, "imu"),
-                            self.t0_ns)
+            # the rate the driver asks of the device wins over the scene's (the noise per sample follows it)
+            model = dataclasses.replace(s.sensors.imu, rate_hz=self.imu_rate_hz)
+            imu = ImuSource(ses.trajectory, rig.imu.mount, model, s.magnetic, _rng(self.seed, "imu"), self.t0_ns)
         stereo = None
         if rig.stereo is not None:
             stereo = StereoRenderer(self.world, ses.trajectory, ses.state_at, rig.stereo.mount, s.sensors.camera,
@@ -147,7 +162,7 @@ class Simulation:
                                  _rng(self.seed, f"urg-twin:{dev.config.name}"), t0, t1, f"H{i + 1:07d}", order))
             order += 2
         if rig.imu is not None and self.sources.imu is not None:
-            out.append(sd.SimImu(rig.imu.config, self.sources.imu.sample, s.sensors.imu, timing,
+            out.append(sd.SimImu(self._imu_config(), self.sources.imu.sample, s.sensors.imu, timing,
                                  _rng(self.seed, "imu-twin"), t0, t0, t1, order))
             order += 2
         if rig.remote is not None:
