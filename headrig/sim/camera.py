@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from headrig.sim.geometry import Part, PrimitiveSet, box_pairs, cast_shell_soa, cylinder_pairs
+from headrig.sim.geometry import SHELL_NORMALS, Part, PrimitiveSet, box_pairs, cast_shell_rays, cylinder_pairs
 from headrig.sim.rig import Mount, right_camera_mount, rpy_matrix
 from headrig.sim.scene import CameraModel, DepthModel
 from headrig.sim.textures import MaterialLibrary
@@ -64,70 +64,53 @@ def intrinsics_for(width: int, height: int, hfov_deg: float, dist: tuple[float, 
 
 
 class RayCamera:
-    """Renders on an undistorted pinhole canvas (same focal length, large enough to cover the real lens'
-    field of view), where every primitive's silhouette is the convex hull of its projected corners; the
-    image is then warped through the lens distortion with ``cv2.remap``."""
+    """Casts one ray per pixel of the real (distorted) image; silhouettes are found on an undistorted
+    pinhole *canvas* (same focal length, large enough to cover the lens' field of view), where every
+    primitive's outline is the convex hull of its projected corners, and mapped back to the image pixels
+    whose rays fall inside."""
 
     def __init__(self, intr: Intrinsics) -> None:
         self.intr = intr
         w, h = intr.width, intr.height
         f = intr.fx
         self.has_distortion = bool(np.any(np.abs(intr.dist) > 0))
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         if self.has_distortion:
-            u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
             pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
             norm = cv2.undistortPoints(pts, intr.k, intr.dist).reshape(h, w, 2)
-            xn_lo, xn_hi = float(norm[..., 0].min()), float(norm[..., 0].max())
-            yn_lo, yn_hi = float(norm[..., 1].min()), float(norm[..., 1].max())
         else:
-            norm = None
-            xn_lo, xn_hi = -intr.k[0, 2] / f, (w - 1 - intr.k[0, 2]) / f
-            yn_lo, yn_hi = -intr.k[1, 2] / f, (h - 1 - intr.k[1, 2]) / f
-        # canvas pixel (i, j) looks along normalised (xn_lo + j/f, yn_lo + i/f)
+            norm = np.dstack([(u - intr.k[0, 2]) / f, (v - intr.k[1, 2]) / f])
+        xn_lo, xn_hi = float(norm[..., 0].min()), float(norm[..., 0].max())
+        yn_lo, yn_hi = float(norm[..., 1].min()), float(norm[..., 1].max())
+        # canvas pixel (i, j) looks along normalised (xn_lo + (j - 1)/f, yn_lo + (i - 1)/f)
         self.cw = math.ceil((xn_hi - xn_lo) * f) + 3
         self.ch = math.ceil((yn_hi - yn_lo) * f) + 3
         self.cx0 = -xn_lo * f + 1.0
         self.cy0 = -yn_lo * f + 1.0
-        xs = (np.arange(self.cw) - self.cx0) / f
-        ys = (np.arange(self.ch) - self.cy0) / f
-        xg, yg = np.meshgrid(xs, ys)
-        d = np.dstack([xg, yg, np.ones_like(xg)])
-        self.z_per_t = (1.0 / np.linalg.norm(d, axis=2)).astype(np.float32)
-        self.dirs = (d * self.z_per_t[..., None]).astype(np.float32)
-        #: the same rays laid out (3, N) for the fast shell caster
-        self.pixel_angle = (self.z_per_t ** 2 / f).astype(np.float32)
-        if norm is not None:
-            self.map_x = (norm[..., 0] * f + self.cx0).astype(np.float32)
-            self.map_y = (norm[..., 1] * f + self.cy0).astype(np.float32)
-        else:
-            self.map_x = (np.arange(w)[None, :] - intr.k[0, 2] + self.cx0 + np.zeros((h, 1))).astype(np.float32)
-            self.map_y = (np.arange(h)[:, None] - intr.k[1, 2] + self.cy0 + np.zeros((1, w))).astype(np.float32)
         self._mask = np.zeros((self.ch, self.cw), np.uint8)
-        # canvas pixels the warp actually reads (bilinear: the 2x2 around each sample)
-        need = np.zeros((self.ch, self.cw), bool)
-        mx = np.clip(self.map_x, 0, self.cw - 1)
-        my = np.clip(self.map_y, 0, self.ch - 1)
-        for dx in (0, 1):
-            for dy in (0, 1):
-                need[np.clip(np.floor(my).astype(int) + dy, 0, self.ch - 1),
-                     np.clip(np.floor(mx).astype(int) + dx, 0, self.cw - 1)] = True
-        need = cv2.dilate(need.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        self.needed = np.nonzero(need.ravel())[0]
-        self.dirs_t = np.ascontiguousarray(self.dirs.reshape(-1, 3)[self.needed].T)
-        self.pixel_angle_needed = self.pixel_angle.ravel()[self.needed]
-        self.canvas_to_needed = np.full(self.ch * self.cw, -1, np.int64)
-        self.canvas_to_needed[self.needed] = np.arange(len(self.needed))
-        if norm is None:
-            u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-            norm = np.dstack([(u - intr.k[0, 2]) / f, (v - intr.k[1, 2]) / f])
         di = np.dstack([norm[..., 0], norm[..., 1], np.ones((h, w))])
-        #: unit ray of every pixel of the real image (camera frame)
-        self.image_dirs = (di / np.linalg.norm(di, axis=2, keepdims=True)).astype(np.float32)
-
-    def to_image(self, canvas: np.ndarray, nearest: bool = False) -> np.ndarray:
-        """Warp a canvas-sized array onto the real (distorted) image grid."""
-        interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
-        return cv2.remap(canvas, self.map_x, self.map_y, interp, borderMode=cv2.BORDER_REPLICATE)
+        dirs = di / np.linalg.norm(di, axis=2, keepdims=True)
+        #: unit ray of every pixel of the real image (camera frame), H×W×3 and laid out (3, N)
+        self.image_dirs = dirs.astype(np.float32)
+        self.rays_t = np.ascontiguousarray(self.image_dirs.reshape(-1, 3).T)
+        #: z-depth per unit of ray length
+        self.z_per_t = self.image_dirs[..., 2].ravel().copy()
+        # angle one pixel spans along its ray (the lens makes it vary over the image): the mip footprint
+        gx = np.linalg.norm(np.diff(dirs, axis=1, append=dirs[:, -1:] * 2 - dirs[:, -2:-1]), axis=2)
+        gy = np.linalg.norm(np.diff(dirs, axis=0, append=dirs[-1:] * 2 - dirs[-2:-1]), axis=2)
+        self.pixel_angle = np.maximum(gx, gy).astype(np.float32).ravel()
+        # each image pixel's position on the canvas (nearest canvas pixel) ...
+        cx = norm[..., 0] * f + self.cx0
+        cy = norm[..., 1] * f + self.cy0
+        self.pix_cx = np.clip(np.rint(cx), 0, self.cw - 1).astype(np.int32)
+        self.pix_cy = np.clip(np.rint(cy), 0, self.ch - 1).astype(np.int32)
+        # ... and each canvas pixel's position in the image (to bound a silhouette's image pixels)
+        gxc, gyc = np.meshgrid((np.arange(self.cw) - self.cx0) / f, (np.arange(self.ch) - self.cy0) / f)
+        obj = np.dstack([gxc, gyc, np.ones_like(gxc)]).reshape(-1, 1, 3)
+        img, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), intr.k, intr.dist)
+        img = img.reshape(self.ch, self.cw, 2)
+        self.canvas_u = img[..., 0].astype(np.float32)
+        self.canvas_v = img[..., 1].astype(np.float32)
 
     def project_hulls(self, corners_cam: np.ndarray) -> np.ndarray | None:
         """Canvas pixel coordinates of a convex point set (clipped at the near plane), or None if behind."""
@@ -145,11 +128,85 @@ class RayCamera:
         f = self.intr.fx
         return np.column_stack([pts[:, 0] / pts[:, 2] * f + self.cx0, pts[:, 1] / pts[:, 2] * f + self.cy0])
 
+    def _image_pixels(self, region: np.ndarray, x0: int, y0: int) -> np.ndarray:
+        """Flat indices of the image pixels whose canvas position is set in ``region`` (at x0, y0)."""
+        rh, rw = region.shape
+        y1, x1 = y0 + rh - 1, x0 + rw - 1
+        border_u = np.concatenate([self.canvas_u[y0, x0:x1 + 1], self.canvas_u[y1, x0:x1 + 1],
+                                   self.canvas_u[y0:y1 + 1, x0], self.canvas_u[y0:y1 + 1, x1]])
+        border_v = np.concatenate([self.canvas_v[y0, x0:x1 + 1], self.canvas_v[y1, x0:x1 + 1],
+                                   self.canvas_v[y0:y1 + 1, x0], self.canvas_v[y0:y1 + 1, x1]])
+        w, h = self.intr.width, self.intr.height
+        u0 = max(int(math.floor(float(border_u.min()))) - 1, 0)
+        u1 = min(int(math.ceil(float(border_u.max()))) + 2, w)
+        v0 = max(int(math.floor(float(border_v.min()))) - 1, 0)
+        v1 = min(int(math.ceil(float(border_v.max()))) + 2, h)
+        if u0 >= u1 or v0 >= v1:
+            return np.zeros(0, np.int64)
+        lx = self.pix_cx[v0:v1, u0:u1] - x0
+        ly = self.pix_cy[v0:v1, u0:u1] - y0
+        inside = (lx >= 0) & (lx < rw) & (ly >= 0) & (ly < rh)
+        iy, ix = np.nonzero(inside)
+        hit = region[ly[iy, ix], lx[iy, ix]] > 0
+        return (iy[hit] + v0) * w + (ix[hit] + u0)
+
+    def silhouettes(self, corners_world: np.ndarray, rot_cw: np.ndarray, pos_wc: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Image pixels covered by each primitive's silhouette: (flat pixel index, primitive) pairs."""
+        n = len(corners_world)
+        if n == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        cam_pts = (corners_world - pos_wc) @ rot_cw.T  # (M, 8, 3)
+        z = cam_pts[..., 2]
+        f = self.intr.fx
+        front = z > NEAR_MM
+        all_front = front.all(axis=1)
+        zz = np.where(front, z, 1.0)
+        px = cam_pts[..., 0] / zz * f + self.cx0
+        py = cam_pts[..., 1] / zz * f + self.cy0
+        # canvas bounding boxes of the primitives wholly in front, all at once: most are off screen
+        lo_x, hi_x = px.min(axis=1), px.max(axis=1)
+        lo_y, hi_y = py.min(axis=1), py.max(axis=1)
+        on_canvas = (hi_x >= -2) & (lo_x < self.cw + 2) & (hi_y >= -2) & (lo_y < self.ch + 2)
+        candidates = np.nonzero((all_front & on_canvas) | (front.any(axis=1) & ~all_front))[0]
+        pix_out, prim_out = [], []
+        for k in candidates:
+            if all_front[k]:
+                pts = np.column_stack([px[k], py[k]])
+                lo = (lo_x[k], lo_y[k])
+                hi = (hi_x[k], hi_y[k])
+            else:
+                hull_pts = self.project_hulls(cam_pts[k])
+                if hull_pts is None:
+                    continue
+                pts = hull_pts
+                lo = tuple(pts.min(axis=0))
+                hi = tuple(pts.max(axis=0))
+            x0, y0 = max(int(lo[0]) - 2, 0), max(int(lo[1]) - 2, 0)
+            x1, y1 = min(int(hi[0]) + 3, self.cw), min(int(hi[1]) + 3, self.ch)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            region = self._mask[y0:y1, x0:x1]
+            region[:] = 0
+            rel = np.clip(pts - (x0, y0), -8 * self.cw, 8 * self.cw)
+            hull = cv2.convexHull(np.round(rel * 4).astype(np.int32))
+            cv2.fillConvexPoly(region, hull, 1, lineType=cv2.LINE_8, shift=2)
+            # a pixel of margin all round: a ray on the silhouette's edge may round to a canvas pixel outside
+            cv2.polylines(region, [hull], True, 1, 2, cv2.LINE_8, shift=2)
+            pix = self._image_pixels(region, x0, y0)
+            if len(pix):
+                pix_out.append(pix)
+                prim_out.append(np.full(len(pix), k))
+        if not pix_out:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return np.concatenate(pix_out), np.concatenate(prim_out)
+
 
 @dataclass
 class Render:
-    """One rendered view on the real image grid: linear RGB radiance (H×W×3 float32), z-depth (mm, inf =
-    nothing), part ids (-1 room, <= -3 corridors, >= 0 index into the parts list) and world normals."""
+    """One rendered view on the image grid: linear RGB radiance (H×W×3 float32), z-depth (mm, inf =
+    nothing), part ids (-1 room, <= -3 corridors, >= 0 index into the parts list) and world normals
+    (the last two only when asked for)."""
 
     radiance: np.ndarray | None
     depth_mm: np.ndarray
@@ -157,88 +214,45 @@ class Render:
     normal: np.ndarray
 
 
-def _silhouettes(cam: RayCamera, corners_world: np.ndarray, rot_cw: np.ndarray, pos_wc: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Canvas pixel indices covered by each primitive's silhouette: (flat pixel index, primitive) pairs."""
-    n = len(corners_world)
-    if n == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    cam_pts = (corners_world - pos_wc) @ rot_cw.T  # (M, 8, 3)
-    z = cam_pts[..., 2]
-    f = cam.intr.fx
-    all_front = (z > NEAR_MM).all(axis=1)
-    zz = np.where(z > NEAR_MM, z, 1.0)
-    px = cam_pts[..., 0] / zz * f + cam.cx0
-    py = cam_pts[..., 1] / zz * f + cam.cy0
-    pix_out, prim_out = [], []
-    for k in np.nonzero((z > NEAR_MM).any(axis=1))[0]:
-        if all_front[k]:
-            pts = np.column_stack([px[k], py[k]])
-        else:
-            pts = cam.project_hulls(cam_pts[k])
-            if pts is None:
-                continue
-        lo = pts.min(axis=0)
-        hi = pts.max(axis=0)
-        x0, y0 = max(int(lo[0]) - 1, 0), max(int(lo[1]) - 1, 0)
-        x1, y1 = min(int(hi[0]) + 2, cam.cw), min(int(hi[1]) + 2, cam.ch)
-        if x0 >= x1 or y0 >= y1:
-            continue
-        region = cam._mask[y0:y1, x0:x1]
-        region[:] = 0
-        rel = np.clip(pts - (x0, y0), -8 * cam.cw, 8 * cam.cw)
-        hull = cv2.convexHull(np.round(rel * 4).astype(np.int32))
-        cv2.fillConvexPoly(region, hull, 1, lineType=cv2.LINE_8, shift=2)
-        # one pixel of margin so no ray on the silhouette's edge is missed
-        cv2.polylines(region, [hull], True, 1, 1, cv2.LINE_8, shift=2)
-        ys, xs = np.nonzero(region)
-        if len(ys):
-            pix_out.append((ys + y0) * cam.cw + (xs + x0))
-            prim_out.append(np.full(len(ys), k))
-    if not pix_out:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.concatenate(pix_out), np.concatenate(prim_out)
-
-
 def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: World, parts: list[Part],
-                shade: bool = True, geometry: bool = False) -> Render:
+                shade: bool = True, geometry: bool = False, prims: PrimitiveSet | None = None) -> Render:
     """Ray-cast one camera (pose: ``p_scene = rot_wc @ p_cam + pos_wc``).
 
-    ``shade``: compute the radiance image; ``geometry``: also warp part ids and normals onto the image grid
-    (the depth is always returned).
+    ``shade``: compute the radiance image; ``geometry``: also return part ids and normals (the depth is
+    always returned). ``prims``: the parts stacked already (both cameras of a pair share them).
     """
-    # only the canvas pixels the lens warp reads are cast (index space: position in cam.needed)
-    dirs_t = rot_wc.astype(np.float32) @ cam.dirs_t  # (3, Nn)
-    hits = cast_shell_soa(pos_wc, dirs_t, world.shell)
-    t, normal, material, u, v, part_id = hits.t, hits.normal, hits.material, hits.u, hits.v, hits.part
-    lookup = cam.canvas_to_needed
+    w, h = cam.intr.width, cam.intr.height
+    d = rot_wc.astype(np.float32) @ cam.rays_t  # (3, N)
+    sh = cast_shell_rays(pos_wc, d, world.shell)
+    t, material, u, v, part_id = sh.t, sh.material, sh.u, sh.v, sh.part
     rot_cw = rot_wc.T
-    prims = PrimitiveSet(parts)
+    if prims is None:
+        prims = PrimitiveSet(parts)
     o = np.asarray(pos_wc, dtype=np.float64)
-    bpix, bk = _silhouettes(cam, prims.b_corners, rot_cw, pos_wc)
-    cpix, ck = _silhouettes(cam, prims.c_corners, rot_cw, pos_wc)
-    bpix, cpix = lookup[bpix], lookup[cpix]
-    bk, ck = bk[bpix >= 0], ck[cpix >= 0]
-    bpix, cpix = bpix[bpix >= 0], cpix[cpix >= 0]
+    bpix, bk = cam.silhouettes(prims.b_corners, rot_cw, pos_wc)
+    cpix, ck = cam.silhouettes(prims.c_corners, rot_cw, pos_wc)
     tb = tc = None
     if len(bpix):
-        d = dirs_t[:, bpix].T.astype(np.float64)
-        tb, axis, sign, p_loc = box_pairs(o, d, prims.b_center[bk], prims.b_rot[bk], prims.b_half[bk])
+        db = d[:, bpix].T.astype(np.float64)
+        tb, axis, sign, p_loc = box_pairs(o, db, prims.b_center[bk], prims.b_rot[bk], prims.b_half[bk])
         tb = tb.astype(t.dtype)  # the winner test below compares against t exactly
         np.minimum.at(t, bpix, tb)
     if len(cpix):
-        dc = dirs_t[:, cpix].T.astype(np.float64)
+        dc = d[:, cpix].T.astype(np.float64)
         tc, side, pc = cylinder_pairs(o, dc, prims.c_center[ck], prims.c_rot[ck], prims.c_radius[ck],
                                       prims.c_hh[ck])
         tc = tc.astype(t.dtype)
         np.minimum.at(t, cpix, tc)
+    # part pixels: their normals (world) in a side table
+    sel_list: list[np.ndarray] = []
+    nrm_list: list[np.ndarray] = []
     if tb is not None:
         win = np.nonzero(np.isfinite(tb) & (tb == t[bpix]))[0]
         if len(win):
             sel, k, ax, sg, pl = bpix[win], bk[win], axis[win], sign[win], p_loc[win]
             rows = np.arange(len(win))
-            rot = prims.b_rot[k]
-            normal[sel] = rot[rows, :, ax] * sg[:, None]
+            sel_list.append(sel)
+            nrm_list.append(prims.b_rot[k][rows, :, ax] * sg[:, None])
             material[sel] = prims.b_mat[k, ax * 2 + (sg > 0)]
             half = prims.b_half[k]
             ua = np.where(ax == 0, 1, 0)
@@ -253,62 +267,82 @@ def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: W
             rad = prims.c_radius[k]
             n_loc = np.where(sd[:, None], np.column_stack([p[:, 0] / rad, p[:, 1] / rad, np.zeros(len(win))]),
                              np.column_stack([np.zeros(len(win)), np.zeros(len(win)), np.sign(p[:, 2])]))
-            normal[sel] = np.einsum("pij,pj->pi", prims.c_rot[k], n_loc)
+            sel_list.append(sel)
+            nrm_list.append(np.einsum("pij,pj->pi", prims.c_rot[k], n_loc))
             which = np.where(sd, 0, np.where(p[:, 2] < 0, 1, 2))
             material[sel] = prims.c_mat[k, which]
             ang = np.arctan2(p[:, 1], p[:, 0])
             u[sel] = np.where(sd, (ang + np.pi) * rad, p[:, 0] + rad)
             v[sel] = np.where(sd, p[:, 2] + prims.c_hh[k], p[:, 1] + rad)
             part_id[sel] = prims.c_part[k]
-    ch, cw = cam.ch, cam.cw
-    n_canvas = ch * cw
+    # where both a box and a cylinder won (equal t), the later write wins everywhere: keep one entry per pixel
+    if sel_list:
+        part_sel = np.concatenate(sel_list)
+        part_nrm = np.concatenate(nrm_list).astype(np.float32)
+    else:
+        part_sel = np.zeros(0, np.int64)
+        part_nrm = np.zeros((0, 3), np.float32)
     radiance = None
     if shade:
-        rad = shade_pixels(world.lib, t, normal, material, u, v, dirs_t.T, cam.pixel_angle_needed)
-        rad_c = np.zeros((n_canvas, 3), np.float32)
-        rad_c[cam.needed] = rad
-        radiance = cam.to_image(rad_c.reshape(ch, cw, 3))
-    t_c = np.full(n_canvas, 1e9, np.float32)
-    t_c[cam.needed] = np.minimum(t, 1e9)
-    depth_c = t_c.reshape(ch, cw) * cam.z_per_t
-    depth = cam.to_image(depth_c, nearest=True)
+        rad_flat = shade_pixels(world.lib, t, sh.face, sh.cos_view, material, u, v, d, cam.pixel_angle, part_sel,
+                                part_nrm)
+        radiance = rad_flat.reshape(h, w, 3)
+    depth = (np.minimum(t, 1e9) * cam.z_per_t).reshape(h, w)
     depth[depth >= 1e8] = np.inf
     if geometry:
-        pc = np.full(n_canvas, -2.0, np.float32)
-        pc[cam.needed] = part_id
-        nc = np.zeros((n_canvas, 3), np.float32)
-        nc[cam.needed] = normal
-        part_img = cam.to_image(pc.reshape(ch, cw), nearest=True).astype(np.int32)
-        normal_img = cam.to_image(nc.reshape(ch, cw, 3), nearest=True)
+        part_img = part_id.reshape(h, w).astype(np.int32)
+        normal = SHELL_NORMALS[sh.face]
+        normal[part_sel] = part_nrm
+        normal_img = normal.reshape(h, w, 3)
     else:
         part_img = np.zeros((0, 0), np.int32)
         normal_img = np.zeros((0, 0, 3), np.float32)
     return Render(radiance, depth, part_img, normal_img)
 
 
-def shade_pixels(lib: MaterialLibrary, t: np.ndarray, normal: np.ndarray, material: np.ndarray, u: np.ndarray,
-                 v: np.ndarray, dirs: np.ndarray, pixel_angle: np.ndarray) -> np.ndarray:
-    """Linear radiance (N×3) of hit points: albedo × (ambient + Lambert) + highlight."""
+#: Lambert + ambient shading of each shell face (indexed like SHELL_NORMALS)
+_SHELL_LIGHT = (_AMBIENT + np.maximum(SHELL_NORMALS @ _LIGHT_MATRIX, 0.0) @ _LIGHT_W).astype(np.float32)
+
+
+def shade_pixels(lib: MaterialLibrary, t: np.ndarray, face: np.ndarray, cos_view: np.ndarray, material: np.ndarray,
+                 u: np.ndarray, v: np.ndarray, dirs: np.ndarray, pixel_angle: np.ndarray, part_sel: np.ndarray,
+                 part_normal: np.ndarray) -> np.ndarray:
+    """Linear radiance (N×3) of hit points: albedo × (ambient + Lambert) + highlight.
+
+    Shell pixels take their shading from their face (``face``, ``cos_view`` from the shell cast); the
+    pixels ``part_sel`` that hit parts have their own normals ``part_normal`` (world).
+    """
+    shading = _SHELL_LIGHT[face]
+    cosv = cos_view.copy()
+    if len(part_sel):
+        light = part_normal @ _LIGHT_MATRIX
+        np.maximum(light, 0.0, out=light)
+        shading[part_sel] = _AMBIENT + light @ _LIGHT_W
+        dsel = dirs[:, part_sel]
+        cosv[part_sel] = np.abs(part_normal[:, 0] * dsel[0] + part_normal[:, 1] * dsel[1]
+                                + part_normal[:, 2] * dsel[2])
     finite = np.isfinite(t)
-    tt = np.where(finite, t, 1e5).astype(np.float32)
-    normal = normal.astype(np.float32)
-    cos_view = np.abs(np.einsum("nc,nc->n", normal, dirs))
-    footprint = tt * pixel_angle / np.maximum(cos_view, 0.15)
-    albedo = lib.sample(material, u.astype(np.float32), v.astype(np.float32), footprint)
-    light = normal @ _LIGHT_MATRIX
-    np.maximum(light, 0.0, out=light)
-    shading = _AMBIENT + light @ _LIGHT_W
-    out = albedo * shading[:, None]
+    tt = np.where(finite, t, np.float32(1e5))
+    footprint = tt * pixel_angle / np.maximum(cosv, np.float32(0.15))
+    albedo = lib.sample(material, u, v, footprint)
+    albedo *= shading[:, None]
     spec = lib.specular[material]
     shiny = np.nonzero(spec > 0)[0]
     if len(shiny):
+        normal = SHELL_NORMALS[face[shiny]]
+        if len(part_sel):
+            slot = np.full(len(t), -1, np.int32)
+            slot[part_sel] = np.arange(len(part_sel), dtype=np.int32)
+            idx = slot[shiny]
+            on_part = idx >= 0
+            normal[on_part] = part_normal[idx[on_part]]
         lv = _LIGHT_MATRIX[:, 0]
-        half = lv[None, :] - dirs[shiny]
+        half = lv[None, :] - dirs[:, shiny].T
         half /= np.linalg.norm(half, axis=1, keepdims=True) + 1e-9
-        nh = np.clip(np.einsum("nc,nc->n", normal[shiny], half), 0.0, 1.0)
-        out[shiny] += (spec[shiny] * nh ** 40 * 0.8)[:, None]
-    out[~finite] = 0.0
-    return out
+        nh = np.clip(np.einsum("nc,nc->n", normal, half), 0.0, 1.0)
+        albedo[shiny] += (spec[shiny] * nh ** 40 * 0.8)[:, None]
+    albedo[~finite] = 0.0
+    return albedo
 
 
 # --------------------------------------------------------------------------- colour sensor
@@ -336,13 +370,6 @@ class ColourSensor:
         r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
         self.vignette = (1.0 - model.vignetting * r2).astype(np.float32)
         self.blur_sigma = model.blur_px * blur_scale
-        # RGGB mosaic: which channel each photosite samples
-        self.mosaic_channel = np.zeros((h, w), np.int64)
-        self.mosaic_channel[0::2, 1::2] = 1
-        self.mosaic_channel[1::2, 0::2] = 1
-        self.mosaic_channel[1::2, 1::2] = 2
-        self._rows = np.arange(h)[:, None]
-        self._cols = np.arange(w)[None, :]
 
     def expose(self, radiance: np.ndarray, gain: float, blur_px: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
         """8-bit RGB image of a linear radiance image."""
@@ -359,16 +386,22 @@ class ColourSensor:
                 kernel[round(c + s * blur_px[1]), round(c + s * blur_px[0])] += 1.0
             kernel /= kernel.sum()
             img = cv2.filter2D(img, -1, kernel)
-        img = img * (self.vignette * (gain * self.gain_scale))[..., None]
+        scale = self.vignette * np.float32(gain * self.gain_scale)
         if m.bayer:
-            mono = img[self._rows, self._cols, self.mosaic_channel]
+            # RGGB: each photosite samples one channel (the vignette and gain apply per photosite)
+            mono = np.empty(img.shape[:2], np.float32)
+            mono[0::2, 0::2] = img[0::2, 0::2, 0]
+            mono[0::2, 1::2] = img[0::2, 1::2, 1]
+            mono[1::2, 0::2] = img[1::2, 0::2, 1]
+            mono[1::2, 1::2] = img[1::2, 1::2, 2]
+            mono *= scale
         else:
-            mono = img
-        electrons = np.clip(mono, 0.0, 1.2) * m.full_well_e
+            mono = img * scale[..., None]
+        electrons = np.clip(mono, 0.0, 1.2) * np.float32(m.full_well_e)
         noise_e = np.sqrt(electrons + (m.read_noise_dn / 255.0 * m.full_well_e) ** 2)
         electrons = electrons + noise_e * self.rng.standard_normal(electrons.shape, dtype=np.float32)
         dn12 = np.clip(electrons / m.full_well_e * 4095.0, 0, 4095).astype(np.int32)
-        out8 = _GAMMA[dn12]
+        out8 = np.take(_GAMMA, dn12)
         if m.bayer:
             return cv2.cvtColor(out8, cv2.COLOR_BayerBG2RGB)
         return out8

@@ -463,57 +463,87 @@ def cast_world(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: list[
 SHELL_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
 
 
-def _exit_soa(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exit distance and face (axis*2+high) of rays ``d`` (3, N) from one origin inside an AABB."""
-    # Python floats keep float32 rays in float32
-    ox, oy, oz = (float(v) for v in o)
+@dataclass
+class ShellHits:
+    """Where camera rays leave the shell: ``t`` (mm along the unit ray), ``face`` (index into
+    :data:`SHELL_NORMALS`), ``cos_view`` (|cos| between ray and face normal), surface ``material``, ``u``,
+    ``v`` (mm) and ``part`` (-1 room, -3 - k corridor k)."""
+
+    t: np.ndarray
+    face: np.ndarray
+    cos_view: np.ndarray
+    material: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    part: np.ndarray
+
+
+def _exit_rays(ox: float, oy: float, oz: float, d: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               origin_inside: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exit distance, face (axis*2 + high) and |cos| to the face normal of rays ``d`` (3, N, float32) leaving
+    an AABB (from a point inside it, or, with ``origin_inside=False``, rays known to pass through it)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(d[0] > 0, np.float32(float(hi[0]) - ox), np.float32(float(lo[0]) - ox)) / d[0]
-        ty = np.where(d[1] > 0, np.float32(float(hi[1]) - oy), np.float32(float(lo[1]) - oy)) / d[1]
-        tz = np.where(d[2] > 0, np.float32(float(hi[2]) - oz), np.float32(float(lo[2]) - oz)) / d[2]
-    tx[~np.isfinite(tx) | (tx < 0)] = np.inf
-    ty[~np.isfinite(ty) | (ty < 0)] = np.inf
-    tz[~np.isfinite(tz) | (tz < 0)] = np.inf
+        inv = np.float32(1.0) / d
+        # from inside, one of the two planes of each axis is ahead (positive t), the other behind
+        tx = np.maximum(np.float32(float(hi[0]) - ox) * inv[0], np.float32(float(lo[0]) - ox) * inv[0])
+        ty = np.maximum(np.float32(float(hi[1]) - oy) * inv[1], np.float32(float(lo[1]) - oy) * inv[1])
+        tz = np.maximum(np.float32(float(hi[2]) - oz) * inv[2], np.float32(float(lo[2]) - oz) * inv[2])
+    if min(abs(float(hi[0]) - ox), abs(float(lo[0]) - ox), abs(float(hi[1]) - oy), abs(float(lo[1]) - oy),
+           abs(float(hi[2]) - oz), abs(float(lo[2]) - oz)) == 0.0:
+        # an origin exactly on a plane makes 0 * inf; nowhere else can a NaN come from
+        for tk in (tx, ty, tz):
+            np.nan_to_num(tk, copy=False, nan=np.inf)
+    if not origin_inside:
+        # planes behind the origin on an axis it is outside of are not exits
+        for tk in (tx, ty, tz):
+            tk[tk < 0] = np.inf
     t = np.minimum(np.minimum(tx, ty), tz)
-    face = np.where(t == tx, np.where(d[0] > 0, 1, 0), np.where(t == ty, np.where(d[1] > 0, 3, 2),
-                                                                 np.where(d[2] > 0, 5, 4)))
-    return t, face.astype(np.int32)
+    is_x = tx == t
+    is_y = ~is_x & (ty == t)
+    ax, ay, az = np.abs(d[0]), np.abs(d[1]), np.abs(d[2])
+    face = np.where(is_x, (d[0] > 0).view(np.int8), np.where(is_y, (d[1] > 0).view(np.int8) + np.int8(2),
+                                                              (d[2] > 0).view(np.int8) + np.int8(4)))
+    cos_view = np.where(is_x, ax, np.where(is_y, ay, az))
+    return t, face, cos_view
 
 
-def cast_shell_soa(o: np.ndarray, d: np.ndarray, shell: Shell) -> Hits:
-    """:func:`cast_shell` for one origin and directions laid out as (3, N) — the camera fast path."""
-    o = np.asarray(o, dtype=np.float64)
-    t, face = _exit_soa(o, d, shell.lo, shell.hi)
-    ox, oy, oz = (float(v) for v in o)
-    px = ox + t * d[0]
-    py = oy + t * d[1]
-    pz = oz + t * d[2]
-    mats = np.asarray(shell.face_materials, np.int32)
-    material = mats[face]
+def cast_shell_rays(o: np.ndarray, d: np.ndarray, shell: Shell) -> ShellHits:
+    """:func:`cast_shell` for one origin and float32 directions laid out (3, N) — the camera fast path."""
+    ox, oy, oz = (float(v) for v in np.asarray(o, dtype=np.float64))
+    t, face, cos_view = _exit_rays(ox, oy, oz, d, shell.lo, shell.hi)
+    px = np.float32(ox) + t * d[0]
+    py = np.float32(oy) + t * d[1]
+    pz = np.float32(oz) + t * d[2]
+    mats = np.asarray(shell.face_materials if len(shell.face_materials) == 6 else (shell.face_materials * 6)[:6],
+                      np.int32)
+    material = np.take(mats, face)
     part = np.full(t.shape, -1, np.int32)
-    axis = face // 2
-    u = np.where(axis == 0, py - float(shell.lo[1]), px - float(shell.lo[0]))
-    v = np.where(axis == 2, py - float(shell.lo[1]), pz - float(shell.lo[2]))
+    on_x_wall = face < 2
+    on_floor_or_ceiling = face >= 4
+    u = np.where(on_x_wall, py - np.float32(shell.lo[1]), px - np.float32(shell.lo[0]))
+    v = np.where(on_floor_or_ceiling, py - np.float32(shell.lo[1]), pz - np.float32(shell.lo[2]))
     for hole in shell.holes:
         along = py if hole.axis == 0 else px
-        inside = (axis == hole.axis) & (along >= hole.lo) & (along <= hole.hi) & (pz >= hole.z0) & (pz <= hole.z1)
+        wall = on_x_wall if hole.axis == 0 else (face // 2 == 1)
+        inside = wall & (along >= hole.lo) & (along <= hole.hi) & (pz >= hole.z0) & (pz <= hole.z1)
         idx = np.nonzero(inside)[0]
         if len(idx) == 0:
             continue
         lo, hi = shell.corridor_lo[hole.corridor], shell.corridor_hi[hole.corridor]
         ds = d[:, idx]
-        tc, fc = _exit_soa(o, ds, lo, hi)
+        tc, fc, cc = _exit_rays(ox, oy, oz, ds, lo, hi, origin_inside=False)
         t[idx] = tc
         face[idx] = fc
+        cos_view[idx] = cc
         cm = np.asarray(shell.corridor_materials[hole.corridor], np.int32)
+        cm = cm if len(cm) == 6 else np.resize(cm, 6)
         material[idx] = cm[fc]
         qx, qy, qz = ox + tc * ds[0], oy + tc * ds[1], oz + tc * ds[2]
         ac = fc // 2
         u[idx] = np.where(ac == 0, qy - float(lo[1]), qx - float(lo[0]))
         v[idx] = np.where(ac == 2, qy - float(lo[1]), qz - float(lo[2]))
         part[idx] = -3 - hole.corridor
-    return Hits(t=t, normal=SHELL_NORMALS[face], material=material, u=u, v=v,
-                reflectivity=np.full(t.shape, shell.reflectivity, np.float32), part=part)
+    return ShellHits(t=t, face=face, cos_view=cos_view, material=material, u=u, v=v, part=part)
 
 
 def box_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray
@@ -604,7 +634,14 @@ def cast_plane_rays(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: 
     t, normal, refl = hits.t.copy(), hits.normal.copy(), hits.reflectivity.astype(float).copy()
     prims = PrimitiveSet(parts)
     n = len(dirs)
-    rays = np.arange(n)
+    # each primitive is tested only against the rays whose azimuth in the scan plane can reach it: its
+    # bounding sphere seen from the scan's centre, widened by how far the ray origins move during the scan
+    pn = np.asarray(plane_normal, float) / np.linalg.norm(plane_normal)
+    e1 = np.cross(pn, [0.0, 0.0, 1.0] if abs(pn[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(pn, e1)
+    ray_phi = np.arctan2(dirs @ e2, dirs @ e1)
+    spread = float(np.max(np.linalg.norm(origins - plane_point, axis=1))) if n else 0.0
     for kind in ("b", "c"):
         corners = prims.b_corners if kind == "b" else prims.c_corners
         if len(corners) == 0:
@@ -613,8 +650,18 @@ def cast_plane_rays(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: 
         keep = np.nonzero((dist.min(axis=1) < margin) & (dist.max(axis=1) > -margin))[0]
         if len(keep) == 0:
             continue
-        rr = np.repeat(rays, len(keep))
-        kk = np.tile(keep, n)
+        centre = corners[keep].mean(axis=1)
+        radius = np.max(np.linalg.norm(corners[keep] - centre[:, None, :], axis=2), axis=1) + spread + 1.0
+        rel = centre - plane_point
+        cx, cy = rel @ e1, rel @ e2
+        reach = np.hypot(cx, cy)
+        near = reach <= radius
+        half = np.where(near, np.pi, np.arcsin(np.minimum(radius / np.maximum(reach, 1e-9), 1.0))) + 0.01
+        diff = np.angle(np.exp(1j * (ray_phi[None, :] - np.arctan2(cy, cx)[:, None])))
+        kk_local, rr = np.nonzero(np.abs(diff) <= half[:, None])
+        if len(rr) == 0:
+            continue
+        kk = keep[kk_local]
         o, d = origins[rr], dirs[rr]
         if kind == "b":
             tp, axis, sign, _p = box_pairs(o, d, prims.b_center[kk], prims.b_rot[kk], prims.b_half[kk])
