@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from headrig.sim.geometry import SHELL_NORMALS, Part, PrimitiveSet, box_pairs, cast_shell_rays, cylinder_pairs
+from headrig.sim.geometry import SHELL_NORMALS, Part, PrimitiveSet, box_pairs_from, cast_shell_rays, cylinder_pairs
 from headrig.sim.rig import Mount, right_camera_mount, rpy_matrix
 from headrig.sim.scene import CameraModel, DepthModel
 from headrig.sim.textures import MaterialLibrary
@@ -64,10 +64,9 @@ def intrinsics_for(width: int, height: int, hfov_deg: float, dist: tuple[float, 
 
 
 class RayCamera:
-    """Casts one ray per pixel of the real (distorted) image; silhouettes are found on an undistorted
-    pinhole *canvas* (same focal length, large enough to cover the lens' field of view), where every
-    primitive's outline is the convex hull of its projected corners, and mapped back to the image pixels
-    whose rays fall inside."""
+    """Casts one ray per pixel of the real (distorted) image. Each primitive is tested only on the pixels of
+    its silhouette: the convex hull of its corners on an undistorted pinhole *canvas* (same focal length,
+    large enough to cover the lens' field of view) bent through the lens model into the image."""
 
     def __init__(self, intr: Intrinsics) -> None:
         self.intr = intr
@@ -87,7 +86,6 @@ class RayCamera:
         self.ch = math.ceil((yn_hi - yn_lo) * f) + 3
         self.cx0 = -xn_lo * f + 1.0
         self.cy0 = -yn_lo * f + 1.0
-        self._mask = np.zeros((self.ch, self.cw), np.uint8)
         di = np.dstack([norm[..., 0], norm[..., 1], np.ones((h, w))])
         dirs = di / np.linalg.norm(di, axis=2, keepdims=True)
         #: unit ray of every pixel of the real image (camera frame), H×W×3 and laid out (3, N)
@@ -99,18 +97,9 @@ class RayCamera:
         gx = np.linalg.norm(np.diff(dirs, axis=1, append=dirs[:, -1:] * 2 - dirs[:, -2:-1]), axis=2)
         gy = np.linalg.norm(np.diff(dirs, axis=0, append=dirs[-1:] * 2 - dirs[-2:-1]), axis=2)
         self.pixel_angle = np.maximum(gx, gy).astype(np.float32).ravel()
-        # each image pixel's position on the canvas (nearest canvas pixel) ...
-        cx = norm[..., 0] * f + self.cx0
-        cy = norm[..., 1] * f + self.cy0
-        self.pix_cx = np.clip(np.rint(cx), 0, self.cw - 1).astype(np.int32)
-        self.pix_cy = np.clip(np.rint(cy), 0, self.ch - 1).astype(np.int32)
-        # ... and each canvas pixel's position in the image (to bound a silhouette's image pixels)
-        gxc, gyc = np.meshgrid((np.arange(self.cw) - self.cx0) / f, (np.arange(self.ch) - self.cy0) / f)
-        obj = np.dstack([gxc, gyc, np.ones_like(gxc)]).reshape(-1, 1, 3)
-        img, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), intr.k, intr.dist)
-        img = img.reshape(self.ch, self.cw, 2)
-        self.canvas_u = img[..., 0].astype(np.float32)
-        self.canvas_v = img[..., 1].astype(np.float32)
+        self._mask = np.zeros((h, w), np.uint8)
+        self._canvas_rect = np.array([[-0.5, -0.5], [self.cw - 0.5, -0.5], [self.cw - 0.5, self.ch - 0.5],
+                                      [-0.5, self.ch - 0.5]], np.float32)
 
     def project_hulls(self, corners_cam: np.ndarray) -> np.ndarray | None:
         """Canvas pixel coordinates of a convex point set (clipped at the near plane), or None if behind."""
@@ -128,31 +117,26 @@ class RayCamera:
         f = self.intr.fx
         return np.column_stack([pts[:, 0] / pts[:, 2] * f + self.cx0, pts[:, 1] / pts[:, 2] * f + self.cy0])
 
-    def _image_pixels(self, region: np.ndarray, x0: int, y0: int) -> np.ndarray:
-        """Flat indices of the image pixels whose canvas position is set in ``region`` (at x0, y0)."""
-        rh, rw = region.shape
-        y1, x1 = y0 + rh - 1, x0 + rw - 1
-        border_u = np.concatenate([self.canvas_u[y0, x0:x1 + 1], self.canvas_u[y1, x0:x1 + 1],
-                                   self.canvas_u[y0:y1 + 1, x0], self.canvas_u[y0:y1 + 1, x1]])
-        border_v = np.concatenate([self.canvas_v[y0, x0:x1 + 1], self.canvas_v[y1, x0:x1 + 1],
-                                   self.canvas_v[y0:y1 + 1, x0], self.canvas_v[y0:y1 + 1, x1]])
-        w, h = self.intr.width, self.intr.height
-        u0 = max(int(math.floor(float(border_u.min()))) - 1, 0)
-        u1 = min(int(math.ceil(float(border_u.max()))) + 2, w)
-        v0 = max(int(math.floor(float(border_v.min()))) - 1, 0)
-        v1 = min(int(math.ceil(float(border_v.max()))) + 2, h)
-        if u0 >= u1 or v0 >= v1:
-            return np.zeros(0, np.int64)
-        lx = self.pix_cx[v0:v1, u0:u1] - x0
-        ly = self.pix_cy[v0:v1, u0:u1] - y0
-        inside = (lx >= 0) & (lx < rw) & (ly >= 0) & (ly < rh)
-        iy, ix = np.nonzero(inside)
-        hit = region[ly[iy, ix], lx[iy, ix]] > 0
-        return (iy[hit] + v0) * w + (ix[hit] + u0)
+    def distort(self, xn: np.ndarray, yn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Image pixel of normalised pinhole coordinates through the plumb-bob lens model."""
+        k = self.intr.k
+        d = np.zeros(5)
+        d[:min(5, len(self.intr.dist))] = self.intr.dist[:5]
+        k1, k2, p1, p2, k3 = d
+        r2 = xn * xn + yn * yn
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
+        yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
+        return k[0, 0] * xd + k[0, 2], k[1, 1] * yd + k[1, 2]
 
     def silhouettes(self, corners_world: np.ndarray, rot_cw: np.ndarray, pos_wc: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
-        """Image pixels covered by each primitive's silhouette: (flat pixel index, primitive) pairs."""
+        """Image pixels covered by each primitive's silhouette: (flat pixel index, primitive) pairs.
+
+        Each outline is the convex hull of the projected corners on the pinhole canvas, clipped to the canvas
+        (the lens model is only one-to-one over the field of view), its edges sampled densely and bent
+        through the lens; the hull of those points, grown by a pixel, is filled in the image.
+        """
         n = len(corners_world)
         if n == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -165,41 +149,65 @@ class RayCamera:
         px = cam_pts[..., 0] / zz * f + self.cx0
         py = cam_pts[..., 1] / zz * f + self.cy0
         # canvas bounding boxes of the primitives wholly in front, all at once: most are off screen
-        lo_x, hi_x = px.min(axis=1), px.max(axis=1)
-        lo_y, hi_y = py.min(axis=1), py.max(axis=1)
-        on_canvas = (hi_x >= -2) & (lo_x < self.cw + 2) & (hi_y >= -2) & (lo_y < self.ch + 2)
+        on_canvas = ((px.max(axis=1) >= -2) & (px.min(axis=1) < self.cw + 2) & (py.max(axis=1) >= -2)
+                     & (py.min(axis=1) < self.ch + 2))
         candidates = np.nonzero((all_front & on_canvas) | (front.any(axis=1) & ~all_front))[0]
-        pix_out, prim_out = [], []
+        polys: list[np.ndarray] = []
+        prims: list[int] = []
         for k in candidates:
             if all_front[k]:
                 pts = np.column_stack([px[k], py[k]])
-                lo = (lo_x[k], lo_y[k])
-                hi = (hi_x[k], hi_y[k])
             else:
                 hull_pts = self.project_hulls(cam_pts[k])
                 if hull_pts is None:
                     continue
                 pts = hull_pts
-                lo = tuple(pts.min(axis=0))
-                hi = tuple(pts.max(axis=0))
-            x0, y0 = max(int(lo[0]) - 2, 0), max(int(lo[1]) - 2, 0)
-            x1, y1 = min(int(hi[0]) + 3, self.cw), min(int(hi[1]) + 3, self.ch)
-            if x0 >= x1 or y0 >= y1:
+            hull = cv2.convexHull(pts.astype(np.float32))
+            area, clipped = cv2.intersectConvexConvex(hull, self._canvas_rect)
+            if clipped is None or len(clipped) < 3:
                 continue
-            region = self._mask[y0:y1, x0:x1]
+            polys.append(clipped.reshape(-1, 2))
+            prims.append(int(k))
+        if not polys:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        # every polygon's edges sampled and bent through the lens in one pass
+        counts = np.array([len(p) for p in polys])
+        verts = np.concatenate(polys).astype(np.float64)
+        starts = np.repeat(np.cumsum(counts) - counts, counts)
+        nxt = np.arange(len(verts)) + 1
+        nxt[np.cumsum(counts) - 1] = starts[np.cumsum(counts) - 1]
+        s = np.linspace(0.0, 1.0, _EDGE_SAMPLES, endpoint=False)
+        seg = verts[:, None, :] + s[None, :, None] * (verts[nxt] - verts)[:, None, :]
+        u, v = self.distort((seg[..., 0] - self.cx0) / f, (seg[..., 1] - self.cy0) / f)
+        img = np.stack([u, v], axis=-1).reshape(-1, _EDGE_SAMPLES, 2)
+        w, h = self.intr.width, self.intr.height
+        pix_out, prim_out = [], []
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        for i, k in enumerate(prims):
+            pts_img = img[offsets[i]:offsets[i + 1]].reshape(-1, 2)
+            lo = pts_img.min(axis=0)
+            hi = pts_img.max(axis=0)
+            u0, v0 = max(int(lo[0]) - 2, 0), max(int(lo[1]) - 2, 0)
+            u1, v1 = min(int(hi[0]) + 3, w), min(int(hi[1]) + 3, h)
+            if u0 >= u1 or v0 >= v1:
+                continue
+            region = self._mask[v0:v1, u0:u1]
             region[:] = 0
-            rel = np.clip(pts - (x0, y0), -8 * self.cw, 8 * self.cw)
-            hull = cv2.convexHull(np.round(rel * 4).astype(np.int32))
+            hull = cv2.convexHull(np.round((pts_img - (u0, v0)) * 4).astype(np.int32))
             cv2.fillConvexPoly(region, hull, 1, lineType=cv2.LINE_8, shift=2)
-            # a pixel of margin all round: a ray on the silhouette's edge may round to a canvas pixel outside
+            # a pixel of margin all round, so no ray on the silhouette's edge is missed
             cv2.polylines(region, [hull], True, 1, 2, cv2.LINE_8, shift=2)
-            pix = self._image_pixels(region, x0, y0)
-            if len(pix):
-                pix_out.append(pix)
-                prim_out.append(np.full(len(pix), k))
+            ys, xs = np.nonzero(region)
+            if len(ys):
+                pix_out.append((ys + v0) * w + (xs + u0))
+                prim_out.append(np.full(len(ys), k))
         if not pix_out:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         return np.concatenate(pix_out), np.concatenate(prim_out)
+
+
+#: points per polygon edge when bending silhouettes through the lens
+_EDGE_SAMPLES = 8
 
 
 @dataclass
@@ -233,9 +241,7 @@ def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: W
     cpix, ck = cam.silhouettes(prims.c_corners, rot_cw, pos_wc)
     tb = tc = None
     if len(bpix):
-        db = d[:, bpix].T.astype(np.float64)
-        tb, axis, sign, p_loc = box_pairs(o, db, prims.b_center[bk], prims.b_rot[bk], prims.b_half[bk])
-        tb = tb.astype(t.dtype)  # the winner test below compares against t exactly
+        tb, axis, sign, p_loc = box_pairs_from(o, d[:, bpix], prims.b_center, prims.b_rot, prims.b_half, bk)
         np.minimum.at(t, bpix, tb)
     if len(cpix):
         dc = d[:, cpix].T.astype(np.float64)
@@ -249,17 +255,21 @@ def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: W
     if tb is not None:
         win = np.nonzero(np.isfinite(tb) & (tb == t[bpix]))[0]
         if len(win):
-            sel, k, ax, sg, pl = bpix[win], bk[win], axis[win], sign[win], p_loc[win]
-            rows = np.arange(len(win))
+            sel, k, ax, sg = bpix[win], bk[win], axis[win].astype(np.int64), sign[win]
+            px_, py_, pz_ = (c[win] for c in p_loc)
             sel_list.append(sel)
-            nrm_list.append(prims.b_rot[k][rows, :, ax] * sg[:, None])
-            material[sel] = prims.b_mat[k, ax * 2 + (sg > 0)]
-            half = prims.b_half[k]
-            ua = np.where(ax == 0, 1, 0)
-            va = np.where(ax == 2, 1, 2)
-            u[sel] = pl[rows, ua] + half[rows, ua]
-            v[sel] = pl[rows, va] + half[rows, va]
-            part_id[sel] = prims.b_part[k]
+            # the entry face's normal is the box axis' column of its rotation, signed
+            rot_flat = prims.b_rot.reshape(-1)
+            base = k * 9 + ax
+            nrm_list.append(np.column_stack([np.take(rot_flat, base) * sg, np.take(rot_flat, base + 3) * sg,
+                                             np.take(rot_flat, base + 6) * sg]))
+            material[sel] = np.take(prims.b_mat.reshape(-1), k * 6 + ax * 2 + (sg > 0))
+            half = prims.b_half.astype(np.float32)
+            hx, hy, hz = (np.take(half[:, j], k) for j in range(3))
+            # surface coordinates from the face's low corner: x faces (y, z), y faces (x, z), z faces (x, y)
+            u[sel] = np.where(ax == 0, py_ + hy, px_ + hx)
+            v[sel] = np.where(ax == 2, py_ + hy, pz_ + hz)
+            part_id[sel] = np.take(prims.b_part, k)
     if tc is not None:
         win = np.nonzero(np.isfinite(tc) & (tc == t[cpix]))[0]
         if len(win):
@@ -312,7 +322,7 @@ def shade_pixels(lib: MaterialLibrary, t: np.ndarray, face: np.ndarray, cos_view
     Shell pixels take their shading from their face (``face``, ``cos_view`` from the shell cast); the
     pixels ``part_sel`` that hit parts have their own normals ``part_normal`` (world).
     """
-    shading = _SHELL_LIGHT[face]
+    shading = np.take(_SHELL_LIGHT, face)
     cosv = cos_view.copy()
     if len(part_sel):
         light = part_normal @ _LIGHT_MATRIX
@@ -326,7 +336,7 @@ def shade_pixels(lib: MaterialLibrary, t: np.ndarray, face: np.ndarray, cos_view
     footprint = tt * pixel_angle / np.maximum(cosv, np.float32(0.15))
     albedo = lib.sample(material, u, v, footprint)
     albedo *= shading[:, None]
-    spec = lib.specular[material]
+    spec = np.take(lib.specular, material)
     shiny = np.nonzero(spec > 0)[0]
     if len(shiny):
         normal = SHELL_NORMALS[face[shiny]]
@@ -337,9 +347,9 @@ def shade_pixels(lib: MaterialLibrary, t: np.ndarray, face: np.ndarray, cos_view
             on_part = idx >= 0
             normal[on_part] = part_normal[idx[on_part]]
         lv = _LIGHT_MATRIX[:, 0]
-        half = lv[None, :] - dirs[:, shiny].T
-        half /= np.linalg.norm(half, axis=1, keepdims=True) + 1e-9
-        nh = np.clip(np.einsum("nc,nc->n", normal, half), 0.0, 1.0)
+        hx, hy, hz = (lv[j] - dirs[j, shiny] for j in range(3))
+        norm = np.sqrt(hx * hx + hy * hy + hz * hz) + np.float32(1e-9)
+        nh = np.clip((normal[:, 0] * hx + normal[:, 1] * hy + normal[:, 2] * hz) / norm, 0.0, 1.0)
         albedo[shiny] += (spec[shiny] * nh ** 40 * 0.8)[:, None]
     albedo[~finite] = 0.0
     return albedo

@@ -264,9 +264,11 @@ class SimImu:
         self._device_zero_host_ns = t_start_ns
         self._last = 0
 
+    def _session_time(self, t_dev_ns: int) -> float:
+        return (self._device_zero_host_ns + t_dev_ns / (1.0 + self.drift) - self.t0_ns) / 1e9
+
     def _device_sample(self, t_dev_ns: int) -> tuple[Any, Any, Any]:
-        host = self._device_zero_host_ns + t_dev_ns / (1.0 + self.drift)
-        return self.source((host - self.t0_ns) / 1e9)
+        return self.source(self._session_time(t_dev_ns))
 
     def _arrival(self, at_ns: int) -> int:
         t = self.timing
@@ -320,7 +322,11 @@ class SimImu:
             # configuring and then starts a fresh decoder; Witmotion bytes wait in the port and are decoded
             yield from self._publish(decoder, bytes(pending), arrival)
         index = next_index
+        prefetch = getattr(self.source, "__self__", None)
         while True:
+            if prefetch is not None and (index - next_index) % 256 == 0:
+                # the truth of the next samples in one vectorised pass
+                prefetch.prefetch([self._session_time(twin.device_time_ns(i)) for i in range(index, index + 256)])
             t_dev = twin.device_time_ns(index)
             acquired = self._device_zero_host_ns + round(t_dev / (1.0 + self.drift))
             if acquired > self.t_end_ns:

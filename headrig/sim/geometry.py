@@ -569,6 +569,46 @@ def box_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray,
     return t, axis, sign, p_loc
 
 
+def box_pairs_from(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
+                   k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`box_pairs` for rays from one origin ``o``, laid out for speed: ray ``p`` (float32 direction
+    ``d[:, p]``, ``d`` is (3, P)) against box ``k[p]`` of ``M`` boxes (``center``, ``rot``, ``half`` per box);
+    ``k`` is sorted (each box's rays contiguous). Float32 throughout (µm at room scale).
+
+    Returns t (inf = miss), the entry axis, the entry sign and the local hit point as three arrays.
+    """
+    n = d.shape[1]
+    rot32 = rot.astype(np.float32)
+    # every box's rays into its frame with one small product per box
+    d_loc = np.empty((3, n), np.float32)
+    bounds = np.searchsorted(k, np.arange(len(center) + 1))
+    for m in np.nonzero(np.diff(bounds))[0]:
+        a, b = bounds[m], bounds[m + 1]
+        np.matmul(rot32[m].T, d[:, a:b], out=d_loc[:, a:b])
+    o_loc_box = (((np.asarray(o, float) - center)[:, None, :] @ rot)[:, 0, :]).astype(np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tmins, tmaxs, o_loc = [], [], []
+        for j in range(3):
+            oj = np.take(o_loc_box[:, j], k)
+            hj = np.take(half[:, j].astype(np.float32), k)
+            inv = np.float32(1.0) / d_loc[j]
+            t0 = (-hj - oj) * inv
+            t1 = (hj - oj) * inv
+            tmins.append(np.minimum(t0, t1))
+            tmaxs.append(np.maximum(t0, t1))
+            o_loc.append(oj)
+        tnear = np.maximum(np.maximum(tmins[0], tmins[1]), tmins[2])
+        tfar = np.minimum(np.minimum(tmaxs[0], tmaxs[1]), tmaxs[2])
+        hit = (tnear <= tfar) & (tnear > EPS)
+    t = np.where(hit, tnear, np.float32(np.inf))
+    axis = np.where(tmins[0] == tnear, 0, np.where(tmins[1] == tnear, 1, 2)).astype(np.int8)
+    d_axis = np.where(axis == 0, d_loc[0], np.where(axis == 1, d_loc[1], d_loc[2]))
+    sign = np.where(d_axis > 0, np.float32(-1.0), np.float32(1.0))
+    tt = np.where(hit, tnear, np.float32(0.0))
+    p_loc = (o_loc[0] + tt * d_loc[0], o_loc[1] + tt * d_loc[1], o_loc[2] + tt * d_loc[2])
+    return t, axis, sign, p_loc
+
+
 def cylinder_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, radius: np.ndarray,
                    hh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ray/cylinder pairs (see :func:`box_pairs`): t, whether the side was hit, local hit point."""

@@ -107,6 +107,7 @@ class ImuSource:
         self._gm_sigma_gyro = m.gyro_bias_instability_dph * d2r / 3600.0
         self._gm_sigma_accel = m.accel_bias_instability_ug * 1e-6 * GRAVITY_MPS2
         self._last_t: float | None = None
+        self._prefetched: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def __call__(self, t_ns: int) -> tuple[tuple[float, float, float], tuple[float, float, float],
                                            tuple[float, float, float]]:
@@ -120,8 +121,16 @@ class ImuSource:
         mag = np.einsum("nji,nj->ni", r_wi, b_world)
         return f, w, mag
 
+    def prefetch(self, times_s: np.ndarray) -> None:
+        """Compute the truth at upcoming sample times in one vectorised pass (the noise stays per sample,
+        in call order); :meth:`sample` at exactly one of these times uses it."""
+        times = np.asarray(times_s, dtype=float)
+        f, w, mag = self.truth(times)
+        self._prefetched = {float(t): (f[i], w[i], mag[i]) for i, t in enumerate(times)}
+
     def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        f, w, mag = (x[0] for x in self.truth(t_s))
+        cached = self._prefetched.pop(t_s, None)
+        f, w, mag = cached if cached is not None else (x[0] for x in self.truth(t_s))
         if self.noiseless:
             return f, w, mag
         m = self.model

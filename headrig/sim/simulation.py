@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,7 +74,7 @@ class Simulation:
 
     def __init__(self, scene: Scene, mode: str, rig: SimRig | None = None, target: int | None = None,
                  resolution: str = "qvga", seed: int | None = None, duration_s: float | None = None,
-                 t0_ns: int = DEFAULT_T0_NS, world: World | None = None) -> None:
+                 t0_ns: int = DEFAULT_T0_NS, world: World | None = None, start_s: float = 0.0) -> None:
         self.scene = scene
         self.rig = rig or load_sim_rig()
         self.mode = mode
@@ -83,6 +84,11 @@ class Simulation:
         self.t0_ns = t0_ns
         self.world = world or World(scene)
         self.session = build_session(scene, self.world, self.rig, mode, target, duration_s, self.seed)
+        if not 0.0 <= start_s < self.session.duration_s:
+            raise ConfigError(f"the recording must start inside the session (0 .. {self.session.duration_s:.1f} s), "
+                              f"found start {start_s} s")
+        #: the recording covers [start_s, duration_s] of the session (the devices come up at start_s)
+        self.start_s = float(start_s)
         self.sources = self._make_sources()
 
     @classmethod
@@ -148,13 +154,18 @@ class Simulation:
     def t_end_ns(self) -> int:
         return self._ns(self.duration_s)
 
+    @property
+    def t_start_ns(self) -> int:
+        """Where the recording starts on the host clock (``t0_ns`` unless ``start_s`` is set)."""
+        return self._ns(self.start_s)
+
     def device_streams(self) -> list[Any]:
         """One virtual-time device (a :mod:`headrig.sim.devices` object) per rig device, in rig order."""
         from headrig.sim import devices as sd
 
         s, rig = self.scene, self.rig
         timing = s.sensors.timing
-        t0, t1 = self.t0_ns, self.t_end_ns
+        t0, t1 = self.t_start_ns, self.t_end_ns
         out: list[Any] = []
         order = 2
         for i, dev in enumerate(rig.lasers):
@@ -163,7 +174,7 @@ class Simulation:
             order += 2
         if rig.imu is not None and self.sources.imu is not None:
             out.append(sd.SimImu(self._imu_config(), self.sources.imu.sample, s.sensors.imu, timing,
-                                 _rng(self.seed, "imu-twin"), t0, t0, t1, order))
+                                 _rng(self.seed, "imu-twin"), self.t0_ns, t0, t1, order))
             order += 2
         if rig.remote is not None:
             presses = self.sources.remote_events(t0, t1 + 1)
@@ -176,8 +187,8 @@ class Simulation:
                                     _rng(self.seed, "stereo-timing"), t0, t1, self.mono_offset_ns, order))
             order += 2
         if rig.depth is not None and self.sources.depth is not None:
-            windows = [(self._ns(seg.start_s), self._ns(seg.end_s)) for seg in self.session.segments
-                       if seg.mode in s.sensors.depth.enabled_modes]
+            windows = [(max(self._ns(seg.start_s), t0), self._ns(seg.end_s)) for seg in self.session.segments
+                       if seg.mode in s.sensors.depth.enabled_modes and self._ns(seg.end_s) > t0]
             out.append(sd.SimDepth(rig.depth.config, self.sources.depth, s.sensors.depth,
                                    _rng(self.seed, "depth-timing"), windows, self.mono_offset_ns, order))
         return out
@@ -191,24 +202,34 @@ class Simulation:
         """What the daemon latches at start: ``/tf_static`` from the rig's extrinsics, then each device's own."""
         from headrig.daemon import static_transforms
 
-        out: list[tuple[str, Any]] = [("/tf_static", static_transforms(self.rig.config, self.t0_ns))]
+        out: list[tuple[str, Any]] = [("/tf_static", static_transforms(self.rig.config, self.t_start_ns))]
         for dev in devices:
             static = getattr(dev, "static_messages", None)
             if static is not None:
-                out += static(self.t0_ns)
+                out += static(self.t_start_ns)
         return out
 
     def _ground_truth_stream(self) -> Iterator[tuple[int, int, str, Any]]:
+        from scipy.spatial.transform import Rotation
+
         n = int(self.duration_s * GROUND_TRUTH_RATE_HZ) + 1
-        for k in range(n):
-            t = k / GROUND_TRUTH_RATE_HZ
-            pos, quat = self.head_pose_world(t)
-            stamp = self._ns(t)
-            yield (stamp, 0, "/ground_truth/pose", PoseStamped(stamp, "world", pos, quat))
+        for k0 in range(math.ceil(self.start_s * GROUND_TRUTH_RATE_HZ), n, 200):
+            ks = np.arange(k0, min(k0 + 200, n))
+            times = ks / GROUND_TRUTH_RATE_HZ
+            poses = self.session.trajectory.evaluate(times)
+            quats = Rotation.from_matrix(poses.rot).as_quat()
+            quats[quats[:, 3] < 0] *= -1
+            offset = np.asarray(self.scene.scene_to_world((0.0, 0.0, 0.0)), float)
+            pos_m = (poses.pos_mm + offset) / 1000.0
+            for i, t in enumerate(times):
+                stamp = self._ns(float(t))
+                yield (stamp, 0, "/ground_truth/pose", PoseStamped(
+                    stamp, "world", (float(pos_m[i, 0]), float(pos_m[i, 1]), float(pos_m[i, 2])),
+                    (float(quats[i, 0]), float(quats[i, 1]), float(quats[i, 2]), float(quats[i, 3]))))
 
     def _diagnostics_stream(self, devices: list[Any]) -> Iterator[tuple[int, int, str, Any]]:
         period = max(0.05, self.rig.config.diagnostics_period_s)
-        for k in range(1, int(self.duration_s / period) + 1):
+        for k in range(int(self.start_s / period) + 1, int(self.duration_s / period) + 1):
             stamp = self._ns(k * period)
             statuses = [DiagnosticStatus(f"headrig/device/{dev.config.name}", DIAG_OK, "streaming",
                                          dev.config.name, (("kind", dev.config.kind), ("url", dev.config.url),
@@ -220,7 +241,7 @@ class Simulation:
         """Every message of the recording as bus envelopes, in log-time order."""
         devices = self.device_streams()
         for topic, message in self.static_messages(devices):
-            yield Envelope(topic, message, self.t0_ns)
+            yield Envelope(topic, message, self.t_start_ns)
         streams = [self._ground_truth_stream(), self._diagnostics_stream(devices)]
         streams += [dev.stream() for dev in devices]
         for log_time, _order, topic, msg in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
@@ -236,12 +257,13 @@ class Simulation:
         metadata = {"headrig.ground_truth": {"json": json.dumps(gt, sort_keys=True)},
                     "headrig.simulation": {"scene": self.scene.name, "mode": self.mode, "seed": str(self.seed),
                                            "resolution": self.resolution,
-                                           "duration_s": f"{self.duration_s:.3f}"}}
+                                           "duration_s": f"{self.duration_s:.3f}",
+                                           "start_s": f"{self.start_s:.3f}"}}
 
         def stream() -> Iterator[Envelope]:
             for env in self.envelopes():
                 if progress is not None:
-                    progress((env.log_time_ns - self.t0_ns) / 1e9, self.duration_s)
+                    progress((env.log_time_ns - self.t_start_ns) / 1e9, self.duration_s - self.start_s)
                 yield env
 
         return write_log(path, stream(), metadata=metadata, image_format=image_format)
