@@ -148,7 +148,8 @@ class TwinCamera(Camera):
     ``jitter_ns`` (uniform ±) and ``phase_ns`` move the capture times, as for unsynchronised cameras.
 
     ``realtime``: frames come at their times on the host clock, stamped on a monotonic device clock (like a
-    V4L2 buffer). Otherwise they come as fast as asked, stamped on the UNIX clock from ``start_ns``.
+    V4L2 buffer); a frame not collected within a period of its slot is lost, as with a real camera whose
+    host falls behind. Otherwise they come as fast as asked, stamped on the UNIX clock from ``start_ns``.
     """
 
     def __init__(self, renderer: Renderer, fps: float, view: str = "side_by_side", realtime: bool = True,
@@ -207,6 +208,13 @@ class TwinCamera(Camera):
         if not self._open:
             raise DeviceDisconnectedError("twin camera is not open")
         while True:
+            if self.realtime:
+                # a camera does not wait for a slow host: frames whose slot passed more than a period ago
+                # were overwritten in the driver's buffers, so the next one delivered is the newest
+                newest = (monotonic_ns() - self._t0_device - self.phase_ns) // self.period_ns - 1
+                if newest > self._index:
+                    self.dropped += int(newest - self._index)
+                    self._index = int(newest)
             index = self._index
             t_dev = self._frame_time(index)
             if self.realtime:

@@ -181,29 +181,34 @@ class RayCamera:
         u, v = self.distort((seg[..., 0] - self.cx0) / f, (seg[..., 1] - self.cy0) / f)
         img = np.stack([u, v], axis=-1).reshape(-1, _EDGE_SAMPLES, 2)
         w, h = self.intr.width, self.intr.height
-        pix_out, prim_out = [], []
-        offsets = np.concatenate([[0], np.cumsum(counts)])
+        flat = img.reshape(-1, 2)
+        starts_pts = (np.cumsum(counts) - counts) * _EDGE_SAMPLES
+        lo = np.floor(np.minimum.reduceat(flat, starts_pts, axis=0)).astype(np.int64) - 2
+        hi = np.ceil(np.maximum.reduceat(flat, starts_pts, axis=0)).astype(np.int64) + 3
+        lo = np.maximum(lo, 0)
+        hi = np.minimum(hi, (w, h))
+        fixed = np.round(flat * 4).astype(np.int32)
+        pix_out, sizes = [], []
         for i, k in enumerate(prims):
-            pts_img = img[offsets[i]:offsets[i + 1]].reshape(-1, 2)
-            lo = pts_img.min(axis=0)
-            hi = pts_img.max(axis=0)
-            u0, v0 = max(int(lo[0]) - 2, 0), max(int(lo[1]) - 2, 0)
-            u1, v1 = min(int(hi[0]) + 3, w), min(int(hi[1]) + 3, h)
+            u0, v0 = int(lo[i, 0]), int(lo[i, 1])
+            u1, v1 = int(hi[i, 0]), int(hi[i, 1])
             if u0 >= u1 or v0 >= v1:
+                sizes.append(0)
                 continue
             region = self._mask[v0:v1, u0:u1]
             region[:] = 0
-            hull = cv2.convexHull(np.round((pts_img - (u0, v0)) * 4).astype(np.int32))
-            cv2.fillConvexPoly(region, hull, 1, lineType=cv2.LINE_8, shift=2)
-            # a pixel of margin all round, so no ray on the silhouette's edge is missed
-            cv2.polylines(region, [hull], True, 1, 2, cv2.LINE_8, shift=2)
+            # the bent outline, filled as it is (it may no longer be quite convex), plus a pixel of margin
+            # all round so no ray on the silhouette's edge is missed
+            poly = fixed[starts_pts[i]:starts_pts[i] + counts[i] * _EDGE_SAMPLES] - (4 * u0, 4 * v0)
+            cv2.fillPoly(region, [poly], 1, lineType=cv2.LINE_8, shift=2)
+            cv2.polylines(region, [poly], True, 1, 2, cv2.LINE_8, shift=2)
             ys, xs = np.nonzero(region)
+            sizes.append(len(ys))
             if len(ys):
                 pix_out.append((ys + v0) * w + (xs + u0))
-                prim_out.append(np.full(len(ys), k))
         if not pix_out:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        return np.concatenate(pix_out), np.concatenate(prim_out)
+        return np.concatenate(pix_out), np.repeat(np.asarray(prims), sizes)
 
 
 #: points per polygon edge when bending silhouettes through the lens

@@ -135,9 +135,7 @@ class MaterialLibrary:
         self.f_hmask = (self.lut_h.ravel() - 1).astype(np.int32)
         self.f_x0 = self.lut_x0.ravel()
         self.f_y0 = self.lut_y0.ravel()
-        self.key_scale = np.ascontiguousarray(np.column_stack([self.k_u, self.k_v]), np.float32)
-        self.key_ints = np.ascontiguousarray(np.column_stack([self.f_wmask, self.f_hmask, self.f_x0, self.f_y0]),
-                                             np.int32)
+        self.f_base = (self.f_y0 * width + self.f_x0).astype(np.int32)
 
     def sample(self, material: np.ndarray, u_mm: np.ndarray, v_mm: np.ndarray, footprint_mm: np.ndarray
                ) -> np.ndarray:
@@ -147,14 +145,14 @@ class MaterialLibrary:
         lvl = np.log2(np.maximum(footprint_mm * np.take(self.inv_mm_min, material), np.float32(1.0)))
         lvl = np.minimum(lvl + np.float32(0.5), np.float32(self.n_levels - 1)).astype(np.int32)
         key = material * self.n_levels + lvl
-        # one row gather per table: (texels per mm u, v) and (u mask, v mask, x0, y0) of each (material, level)
-        scale = np.take(self.key_scale, key, axis=0)
-        ints = np.take(self.key_ints, key, axis=0)
-        iu = (u_mm * scale[:, 0]).astype(np.int32) & ints[:, 0]
-        hm = ints[:, 1]
-        iv = hm - ((v_mm * scale[:, 1]).astype(np.int32) & hm)
-        flat = (ints[:, 3] + iv) * self.atlas_width + ints[:, 2] + iu
-        return np.take(self.atlas_flat, flat, axis=0)
+        # texels per mm, wrap masks and the region's first texel of each pixel's (material, level)
+        iu = (u_mm * np.take(self.k_u, key)).astype(np.int32) & np.take(self.f_wmask, key)
+        hm = np.take(self.f_hmask, key)
+        iv = hm - ((v_mm * np.take(self.k_v, key)).astype(np.int32) & hm)
+        iv *= np.int32(self.atlas_width)
+        iv += iu
+        iv += np.take(self.f_base, key)
+        return np.take(self.atlas_flat, iv, axis=0)
 
 
 # --------------------------------------------------------------------------- texture painters
