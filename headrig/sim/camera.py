@@ -21,7 +21,15 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from headrig.sim.geometry import SHELL_NORMALS, Part, PrimitiveSet, box_pairs_from, cast_shell_rays, cylinder_pairs
+from headrig.sim.geometry import (
+    SHELL_NORMALS,
+    Part,
+    PrimitiveSet,
+    box_pairs_from,
+    cast_shell_rays,
+    cylinder_pairs_from,
+    rotate_rays,
+)
 from headrig.sim.rig import Mount, right_camera_mount, rpy_matrix
 from headrig.sim.scene import CameraModel, DepthModel
 from headrig.sim.textures import MaterialLibrary
@@ -235,7 +243,7 @@ def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: W
     always returned). ``prims``: the parts stacked already (both cameras of a pair share them).
     """
     w, h = cam.intr.width, cam.intr.height
-    d = rot_wc.astype(np.float32) @ cam.rays_t  # (3, N)
+    d = rotate_rays(rot_wc, cam.rays_t)  # (3, N)
     sh = cast_shell_rays(pos_wc, d, world.shell)
     t, material, u, v, part_id = sh.t, sh.material, sh.u, sh.v, sh.part
     rot_cw = rot_wc.T
@@ -249,10 +257,7 @@ def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: W
         tb, axis, sign, p_loc = box_pairs_from(o, d[:, bpix], prims.b_center, prims.b_rot, prims.b_half, bk)
         np.minimum.at(t, bpix, tb)
     if len(cpix):
-        dc = d[:, cpix].T.astype(np.float64)
-        tc, side, pc = cylinder_pairs(o, dc, prims.c_center[ck], prims.c_rot[ck], prims.c_radius[ck],
-                                      prims.c_hh[ck])
-        tc = tc.astype(t.dtype)
+        tc, side, pc = cylinder_pairs_from(o, d[:, cpix], prims.c_center, prims.c_rot, prims.c_radius, prims.c_hh, ck)
         np.minimum.at(t, cpix, tc)
     # part pixels: their normals (world) in a side table
     sel_list: list[np.ndarray] = []
@@ -278,18 +283,21 @@ def render_view(cam: RayCamera, rot_wc: np.ndarray, pos_wc: np.ndarray, world: W
     if tc is not None:
         win = np.nonzero(np.isfinite(tc) & (tc == t[cpix]))[0]
         if len(win):
-            sel, k, sd, p = cpix[win], ck[win], side[win], pc[win]
-            rad = prims.c_radius[k]
-            n_loc = np.where(sd[:, None], np.column_stack([p[:, 0] / rad, p[:, 1] / rad, np.zeros(len(win))]),
-                             np.column_stack([np.zeros(len(win)), np.zeros(len(win)), np.sign(p[:, 2])]))
+            sel, k, sd = cpix[win], ck[win], side[win]
+            qx, qy, qz = (c[win] for c in pc)
+            rad = np.take(prims.c_radius.astype(np.float32), k)
+            zero = np.zeros(len(win), np.float32)
+            # side: radial normal; caps: ±axis
+            n_loc = np.where(sd[:, None], np.column_stack([qx / rad, qy / rad, zero]),
+                             np.column_stack([zero, zero, np.sign(qz)]))
             sel_list.append(sel)
             nrm_list.append(np.einsum("pij,pj->pi", prims.c_rot[k], n_loc))
-            which = np.where(sd, 0, np.where(p[:, 2] < 0, 1, 2))
+            which = np.where(sd, 0, np.where(qz < 0, 1, 2))
             material[sel] = prims.c_mat[k, which]
-            ang = np.arctan2(p[:, 1], p[:, 0])
-            u[sel] = np.where(sd, (ang + np.pi) * rad, p[:, 0] + rad)
-            v[sel] = np.where(sd, p[:, 2] + prims.c_hh[k], p[:, 1] + rad)
-            part_id[sel] = prims.c_part[k]
+            ang = np.arctan2(qy, qx)
+            u[sel] = np.where(sd, (ang + np.float32(np.pi)) * rad, qx + rad)
+            v[sel] = np.where(sd, qz + np.take(prims.c_hh.astype(np.float32), k), qy + rad)
+            part_id[sel] = np.take(prims.c_part, k)
     # where both a box and a cylinder won (equal t), the later write wins everywhere: keep one entry per pixel
     if sel_list:
         part_sel = np.concatenate(sel_list)
@@ -554,7 +562,9 @@ class DepthRenderer:
         z = view.depth_mm
         self.last_true_mm = z
         self.last_part = view.part
-        return self.sense(z, view.normal, self.camera.image_dirs @ rot.T.astype(np.float32))
+        dirs = rotate_rays(rot, self.camera.rays_t)
+        h, w = z.shape
+        return self.sense(z, view.normal, np.moveaxis(dirs.reshape(3, h, w), 0, -1))
 
     def sense(self, z: np.ndarray, normal_world: np.ndarray, dirs_world: np.ndarray) -> np.ndarray:
         m = self.model
@@ -572,7 +582,8 @@ class DepthRenderer:
         right_min = np.full_like(up, np.inf)
         right_min[:, :-1] = run_min[:, 1:]
         shadow = up > right_min + 0.5
-        cos_inc = np.abs(np.einsum("hwc,hwc->hw", normal_world, dirs_world))
+        cos_inc = np.abs(normal_world[..., 0] * dirs_world[..., 0] + normal_world[..., 1] * dirs_world[..., 1]
+                         + normal_world[..., 2] * dirs_world[..., 2])
         grazing = cos_inc < math.cos(math.radians(m.max_incidence_deg))
         # holes along depth discontinuities (the matcher's window straddles them)
         edges = np.zeros_like(valid)
@@ -585,13 +596,13 @@ class DepthRenderer:
             edges[:-1, :] |= dzy
             k = 2 * m.edge_hole_px + 1
             grown = cv2.dilate(edges.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
-            edges = grown & (rng.random(edges.shape) < 0.7) | edges
+            edges = grown & (rng.random(edges.shape, dtype=np.float32) < 0.7) | edges
         zm = zz / 1000.0
         if m.sigma_override_mm > 0:
             sigma = np.full(z.shape, m.sigma_override_mm)
         else:
             sigma = m.sigma_a_mm + m.sigma_b_mm_per_m2 * (zm - 0.4) ** 2
-        noisy = zz + sigma * rng.standard_normal(z.shape)
+        noisy = zz + sigma * rng.standard_normal(z.shape, dtype=np.float32)
         if m.subpixel > 0:
             disp = f * b / np.maximum(noisy, 1.0)
             disp = np.round(disp * m.subpixel) / m.subpixel

@@ -569,6 +569,18 @@ def box_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray,
     return t, axis, sign, p_loc
 
 
+def rotate_rays(rot: np.ndarray, rays: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``rot @ rays`` for (3, N) float32 rays: BLAS for small N, einsum for large N (a multithreaded BLAS
+    product of a 3×3 by a long 3×N costs more in thread hand-offs than it saves, and this is one core's work)."""
+    r = np.asarray(rot, np.float32)
+    if rays.shape[1] <= 100_000:
+        return np.matmul(r, rays, out=out)
+    if out is None:
+        return np.einsum("ij,jn->in", r, rays)
+    np.einsum("ij,jn->in", r, rays, out=out)
+    return out
+
+
 def box_pairs_from(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
                    k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """:func:`box_pairs` for rays from one origin ``o``, laid out for speed: ray ``p`` (float32 direction
@@ -584,7 +596,7 @@ def box_pairs_from(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.nda
     bounds = np.searchsorted(k, np.arange(len(center) + 1))
     for m in np.nonzero(np.diff(bounds))[0]:
         a, b = bounds[m], bounds[m + 1]
-        np.matmul(rot32[m].T, d[:, a:b], out=d_loc[:, a:b])
+        rotate_rays(rot32[m].T, d[:, a:b], out=d_loc[:, a:b])
     o_loc_box = (((np.asarray(o, float) - center)[:, None, :] @ rot)[:, 0, :]).astype(np.float32)
     with np.errstate(divide="ignore", invalid="ignore"):
         tmins, tmaxs, o_loc = [], [], []
@@ -631,6 +643,42 @@ def cylinder_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.nda
     t = np.minimum(t_side, t_cap)
     p = ol + np.where(np.isfinite(t), t, 0.0)[:, None] * dl
     return t, side, p
+
+
+def cylinder_pairs_from(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, radius: np.ndarray,
+                        hh: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """:func:`cylinder_pairs` for rays from one origin, laid out like :func:`box_pairs_from` (``d`` is (3, P)
+    float32, ``k`` sorted): t (inf = miss), whether the side was hit, the local hit point (three arrays)."""
+    n = d.shape[1]
+    rot32 = rot.astype(np.float32)
+    dl = np.empty((3, n), np.float32)
+    bounds = np.searchsorted(k, np.arange(len(center) + 1))
+    for m in np.nonzero(np.diff(bounds))[0]:
+        a, b = bounds[m], bounds[m + 1]
+        rotate_rays(rot32[m].T, d[:, a:b], out=dl[:, a:b])
+    ol_c = (((np.asarray(o, float) - center)[:, None, :] @ rot)[:, 0, :]).astype(np.float32)
+    ox, oy, oz = (np.take(ol_c[:, j], k) for j in range(3))
+    r = np.take(radius.astype(np.float32), k)
+    h = np.take(hh.astype(np.float32), k)
+    dx, dy, dz = dl[0], dl[1], dl[2]
+    a2 = dx * dx + dy * dy
+    b2 = np.float32(2.0) * (ox * dx + oy * dy)
+    c2 = ox * ox + oy * oy - r * r
+    disc = b2 * b2 - np.float32(4.0) * a2 * c2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_side = (-b2 - np.sqrt(np.maximum(disc, np.float32(0.0)))) / (np.float32(2.0) * np.maximum(a2, np.float32(1e-12)))
+        z_side = oz + t_side * dz
+        t_side = np.where((disc > 0) & (a2 > 1e-12) & (t_side > EPS) & (np.abs(z_side) <= h), t_side,
+                          np.float32(np.inf))
+        inv = np.float32(1.0) / dz
+        t_cap = np.where(dz > 0, (-h - oz) * inv, (h - oz) * inv)
+        xc = ox + t_cap * dx
+        yc = oy + t_cap * dy
+        t_cap = np.where((t_cap > EPS) & (xc * xc + yc * yc <= r * r), t_cap, np.float32(np.inf))
+    side = t_side <= t_cap
+    t = np.minimum(t_side, t_cap)
+    tt = np.where(np.isfinite(t), t, np.float32(0.0))
+    return t, side, (ox + tt * dx, oy + tt * dy, oz + tt * dz)
 
 
 class PrimitiveSet:
