@@ -1,12 +1,23 @@
 """``headrig demo``: simulate the paper's office, record it, run every registered modeler over the
-recording and print each model beside its ground truth, with the output files' paths."""
+recording and print each model beside its ground truth, with the output files' paths.
+
+One recording per mode (``OUT/office_MODE.mcap``: the wearer presses the mode's button, acts, presses
+``idle``), each replayed through the registry's modeler for that mode exactly as ``headrig replay`` does
+(following the recording's ``/headrig/mode`` switches). Modes are simulated in parallel worker processes,
+one per core. By default the modes with a registered modeler are run (``--modes`` picks others; a mode
+without a modeler is recorded and its ground truth shown). ``--quick`` runs four short modes (room,
+door, table, box).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +34,8 @@ COMPARED = {
     "cylinder": ("diameter_mm", "height_mm"),
     "articulated": ("joint", "axis_point_mm", "axis_dir", "range_deg", "range_mm", "part_size_mm"),
 }
+DEMO_MODES = ("room", "door", "table", "chair", "furniture", "box", "cylinder", "articulated")
+QUICK_MODES = ("room", "door", "table", "box")
 
 
 def default_scene_path() -> Path:
@@ -35,9 +48,11 @@ def default_scene_path() -> Path:
 
 
 def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
     if isinstance(v, float):
         return f"{v:.1f}"
-    if isinstance(v, list):
+    if isinstance(v, list | tuple):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     return str(v)
 
@@ -47,13 +62,14 @@ def _error(est: Any, true: Any) -> str:
         return "ok" if est == true else "WRONG"
     if isinstance(true, int | float) and isinstance(est, int | float):
         d = float(est) - float(true)
-        return f"{d:+.1f}" + (f" ({100 * d / true:+.2f} %)" if true else "")
-    if isinstance(true, list) and isinstance(est, list) and len(true) == len(est):
+        return f"{d:+.1f}" + (f" ({100 * d / true:+.1f} %)" if true else "")
+    if isinstance(true, list | tuple) and isinstance(est, list | tuple) and len(true) == len(est):
         return "[" + ", ".join(_error(e, t) for e, t in zip(est, true)) + "]"
     return "?"
 
 
 def compare_rows(mode: str, estimate: dict[str, Any] | None, truth: dict[str, Any]) -> list[list[str]]:
+    """Table rows (mode, quantity, ground truth, model, error) for the compared keys the truth has."""
     rows = []
     for key in COMPARED.get(mode, ()):
         if key not in truth:
@@ -64,66 +80,63 @@ def compare_rows(mode: str, estimate: dict[str, Any] | None, truth: dict[str, An
     return rows
 
 
-def run_demo(args: argparse.Namespace) -> int:
+@dataclass
+class ModeResult:
+    """What one worker did for one mode."""
+
+    mode: str
+    rows: list[list[str]]
+    files: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    session_s: float = 0.0
+    simulate_s: float = 0.0
+    model_s: float = 0.0
+    recording_bytes: int = 0
+
+
+def demo_one(scene_path: str, mode: str, out_dir: str, resolution: str, seed: int | None,
+             depth_resolution: str | None) -> ModeResult:
+    """Simulate, record and model one mode (run in a worker process)."""
+    import cv2
+
     from headrig.sim.groundtruth import models_for
     from headrig.sim.simulation import Simulation
 
-    scene_path = Path(args.scene) if args.scene else default_scene_path()
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    modes = args.modes
-    registered = set(registry.names(registry.MODELERS))
-    rows: list[list[str]] = []
-    files: list[str] = []
-    notes: list[str] = []
-    t0 = time.monotonic()
-    for mode in modes:
-        sim = Simulation.from_files(scene_path, mode, resolution=args.resolution, seed=args.seed, target=0
-                                    if mode not in ("room", "walk") else None)
-        path = sim.write(out_dir / f"{sim.scene.name}_{mode}.mcap")
-        files.append(str(path))
-        gt = sim.ground_truth()
-        truth = models_for(gt, mode)
-        truth = truth[0] if truth else {}
-        if mode not in registered:
-            notes.append(f"{mode}: no modeler registered yet (headrig.registry.MODELERS) — recorded only")
-            rows += compare_rows(mode, None, truth)
-            continue
-        estimate, extra = _run_modeler(path, mode, out_dir / f"{mode}_model")
-        files += extra
-        if estimate is None:
-            notes.append(f"{mode}: the modeler gave no result")
-        elif not estimate.get("ok", True):
-            notes.append(f"{mode}: {estimate.get('reason', 'cannot model')}")
-        rows += compare_rows(mode, estimate, truth)
-    wall = time.monotonic() - t0
-    header = ["mode", "quantity", "ground truth", "model", "error"]
-    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(5)]
-    print(f"headrig demo: {scene_path.name}, modes {', '.join(modes)} ({wall:.0f} s)")
-    for r in [header, ["-" * w for w in widths], *rows]:
-        print("  ".join(c.ljust(w) for c, w in zip(r, widths)))
-    for n in notes:
-        print(f"note: {n}")
-    print("files:")
-    for f in files:
-        print(f"  {f}")
-    if args.json:
-        print(json.dumps({"rows": rows, "files": files, "notes": notes}, sort_keys=True))
-    return 0
+    cv2.setNumThreads(1)
+    out = Path(out_dir)
+    t0 = time.perf_counter()
+    sim = Simulation.from_files(scene_path, mode, resolution=resolution, seed=seed,
+                                target=None if mode in ("room", "walk") else 0, depth_resolution=depth_resolution)
+    path = sim.write(out / f"{sim.scene.name}_{mode}.mcap")
+    simulate_s = time.perf_counter() - t0
+    truths = models_for(sim.ground_truth(), mode)
+    truth = truths[0] if truths else {}
+    result = ModeResult(mode, [], [str(path)], session_s=sim.duration_s, simulate_s=simulate_s,
+                        recording_bytes=path.stat().st_size)
+    if mode not in registry.names(registry.MODELERS):
+        result.notes.append(f"{mode}: no modeler registered (headrig.registry.MODELERS): recorded only")
+        result.rows = compare_rows(mode, None, truth)
+        return result
+    t1 = time.perf_counter()
+    estimate, files = run_modeler(path, mode, out / f"{mode}_model")
+    result.model_s = time.perf_counter() - t1
+    result.files += files
+    if estimate is None:
+        result.notes.append(f"{mode}: the modeler gave no result")
+    elif not estimate.get("ok", True):
+        result.notes.append(f"{mode}: {estimate.get('reason', 'cannot model')}")
+    result.rows = compare_rows(mode, estimate, truth)
+    return result
 
 
-def _run_modeler(path: Path, mode: str, out: Path) -> tuple[dict[str, Any] | None, list[str]]:
-    """Replay a recording through the mode's modeler (following its /headrig/mode switches)."""
-    from headrig.cli.replay import run_replay
+def run_modeler(path: Path, mode: str, out: Path) -> tuple[dict[str, Any] | None, list[str]]:
+    """Replay a recording through the mode's modeler (following its /headrig/mode switches), as
+    ``headrig replay LOG --out OUT`` does; the last result of that mode and its exported files."""
+    from headrig.cli.replay import add_arguments, run_replay
 
-    ns = argparse.Namespace(log=[str(path)], speed=None, remap=[], topics=None, modeler=[], out=str(out),
-                            json=True, record=None, live=False, no_progress=True)
-    for name in registry.names(registry.REPLAY_STAGES):
-        module = registry.lookup(registry.REPLAY_STAGES, name, "replay stage")
-        parser = argparse.ArgumentParser()
-        module.add_arguments(parser)
-        for k, v in vars(parser.parse_args([])).items():
-            setattr(ns, k, v)
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    ns = parser.parse_args([str(path), "--out", str(out), "--no-progress"])
     session, _stats = run_replay(ns)
     best = None
     files: list[str] = []
@@ -131,8 +144,73 @@ def _run_modeler(path: Path, mode: str, out: Path) -> tuple[dict[str, Any] | Non
         result = timed.output.result
         if result.mode == mode:
             best = result.to_json_dict()
-            files += timed.files
+            files = list(timed.files)
     return best, files
 
 
-__all__ = ["COMPARED", "compare_rows", "default_scene_path", "math", "run_demo"]
+def choose_modes(args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """The modes to run and notes about the choice."""
+    registered = set(registry.names(registry.MODELERS))
+    notes: list[str] = []
+    if args.modes:
+        return list(args.modes), notes
+    pool = QUICK_MODES if args.quick else DEMO_MODES
+    modes = [m for m in pool if m in registered]
+    missing = [m for m in pool if m not in registered]
+    if missing:
+        notes.append(f"no modeler registered yet for {', '.join(missing)} (headrig.registry.MODELERS): "
+                     "not simulated (pick them with --modes to record them anyway)")
+    if not modes:
+        modes = ["room"]
+        notes.append("no modeler is registered at all: recording the room mode only, to show the simulation")
+    return modes, notes
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    scene_path = Path(args.scene) if args.scene else default_scene_path()
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    modes, notes = choose_modes(args)
+    jobs = max(1, min(args.jobs or (os.cpu_count() or 1), len(modes)))
+    t0 = time.monotonic()
+    print(f"headrig demo: simulating {scene_path.name} ({', '.join(modes)}) in {jobs} process(es); "
+          f"recordings and models go to {out_dir}/", flush=True)
+    results: list[ModeResult] = []
+    work = [(str(scene_path), m, str(out_dir), args.resolution, args.seed, args.depth_resolution) for m in modes]
+    if jobs == 1:
+        for job in work:
+            results.append(demo_one(*job))
+            print(f"  {job[1]}: done ({time.monotonic() - t0:.0f} s)", flush=True)
+    else:
+        import multiprocessing
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as ex:
+            futures = [ex.submit(demo_one, *job) for job in work]
+            for job, fut in zip(work, futures):
+                results.append(fut.result())
+                print(f"  {job[1]}: done ({time.monotonic() - t0:.0f} s)", flush=True)
+    wall = time.monotonic() - t0
+    rows = [r for res in results for r in res.rows]
+    header = ["mode", "quantity", "ground truth", "model", "error"]
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(5)]
+    session_s = sum(r.session_s for r in results)
+    print(f"\n{scene_path.name}: {session_s:.0f} s of simulated sessions in {wall:.0f} s")
+    for r in [header, ["-" * w for w in widths], *rows]:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    for n in notes + [n for res in results for n in res.notes]:
+        print(f"note: {n}")
+    print("files:")
+    for res in results:
+        for f in res.files:
+            size = Path(f).stat().st_size if Path(f).is_file() else 0
+            print(f"  {f}" + (f"  ({size / 1e6:.0f} MB)" if size > 1e6 else ""))
+    if args.json:
+        print(json.dumps({"rows": rows, "files": [f for r in results for f in r.files],
+                          "notes": notes + [n for r in results for n in r.notes], "wall_s": round(wall, 1),
+                          "per_mode": {r.mode: {"session_s": round(r.session_s, 1), "simulate_s": round(r.simulate_s, 1),
+                                                "model_s": round(r.model_s, 2)} for r in results}}, sort_keys=True))
+    return 0
+
+
+__all__ = ["COMPARED", "DEMO_MODES", "QUICK_MODES", "ModeResult", "choose_modes", "compare_rows",
+           "default_scene_path", "demo_one", "math", "run_demo", "run_modeler"]

@@ -133,6 +133,7 @@ def ground_truth(sim: Simulation) -> dict[str, Any]:
         "session": {
             "mode": sim.mode, "target": sim.target, "seed": sim.seed, "resolution": sim.resolution,
             "start_ns": t0, "duration_s": _r(sim.duration_s, 6),
+            "recording_start_ns": t0 + int(round(getattr(sim, "start_s", 0.0) * 1e9)),
             "segments": [{"mode": sg.mode, "target": sg.target, "start_ns": t0 + int(sg.start_s * 1e9),
                           "end_ns": t0 + int(sg.end_s * 1e9)} for sg in segs],
             "presses": [{"t_ns": t0 + int(p.t_s * 1e9), "key": p.key, "value": p.value}

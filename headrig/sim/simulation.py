@@ -74,7 +74,18 @@ class Simulation:
 
     def __init__(self, scene: Scene, mode: str, rig: SimRig | None = None, target: int | None = None,
                  resolution: str = "qvga", seed: int | None = None, duration_s: float | None = None,
-                 t0_ns: int = DEFAULT_T0_NS, world: World | None = None, start_s: float = 0.0) -> None:
+                 t0_ns: int = DEFAULT_T0_NS, world: World | None = None, start_s: float = 0.0,
+                 depth_resolution: str | None = None) -> None:
+        if depth_resolution is not None:
+            # the depth camera in another of its modes (a Kinect streams 640x480 or 320x240 at 30 Hz)
+            from headrig.sim.camera import RESOLUTIONS
+
+            if depth_resolution not in RESOLUTIONS:
+                raise ConfigError(f"depth resolution must be one of {', '.join(RESOLUTIONS)}, found "
+                                  f"{depth_resolution!r}")
+            w, h = RESOLUTIONS[depth_resolution]
+            scene = dataclasses.replace(scene, sensors=dataclasses.replace(
+                scene.sensors, depth=dataclasses.replace(scene.sensors.depth, width=w, height=h)))
         self.scene = scene
         self.rig = rig or load_sim_rig()
         self.mode = mode
