@@ -64,15 +64,25 @@ class CounterUnwrapper:
 
 @dataclass(frozen=True, slots=True)
 class ClockModel:
-    """host_ns = offset_ns + (1 + drift) * device_ns, valid around ``reference_device_ns``."""
+    """host_ns = offset_ns + (1 + drift) * (device_ns - reference_device_ns).
+
+    ``offset_ns`` is a float for convenience, but a float64 only resolves ~256 ns at today's UNIX times, so the
+    model also keeps the exact integer ``host_reference_ns`` and the small ``offset_residual_ns`` above it;
+    :meth:`to_host_ns` uses those.
+    """
 
     offset_ns: float
     drift: float
     reference_device_ns: int
     samples: int
+    host_reference_ns: int = 0
+    offset_residual_ns: float = 0.0
 
-    def to_host_ns(self, device_ns: int) -> int:
-        return round(self.offset_ns + (device_ns - self.reference_device_ns) * (1.0 + self.drift))
+    def to_host_ns(self, device_ns: float) -> int:
+        step = (device_ns - self.reference_device_ns) * (1.0 + self.drift)
+        if self.host_reference_ns:
+            return self.host_reference_ns + round(self.offset_residual_ns + step)
+        return round(self.offset_ns + step)
 
     @property
     def drift_ppm(self) -> float:
@@ -154,7 +164,7 @@ class OffsetDriftEstimator:
         n = len(d)
         if n < self._min_pairs_for_drift or d[-1] - d[0] <= 0:
             offset = float(np.min(y))
-            self._model = ClockModel(h0 + offset, 0.0, ref, n)
+            self._model = ClockModel(h0 + offset, 0.0, ref, n, h0, offset)
             return
         slope, intercept = _lower_envelope_line(d, y)
         if self._drift_prior and slope:
@@ -172,7 +182,7 @@ class OffsetDriftEstimator:
             # a clock this far off is not drift but a step (device reset, host clock jump): offset only
             slope = 0.0
             intercept = float(np.min(y))
-        self._model = ClockModel(h0 + intercept, slope, ref, n)
+        self._model = ClockModel(h0 + intercept, slope, ref, n, h0, intercept)
 
 
 def _lower_envelope_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:

@@ -285,8 +285,7 @@ class UrgClock:
             if self.tm is None:
                 raise RuntimeError("URG clock has neither a TM offset nor scans yet")
             return round(self.tm.offset_ns + device_ns)
-        return round(model.offset_ns + (device_ns - model.reference_device_ns) * (1.0 + model.drift)
-                     - self.latency_ns)
+        return model.to_host_ns(device_ns) - round(self.latency_ns)
 
     @property
     def last_counter_ms(self) -> int:

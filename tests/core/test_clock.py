@@ -30,3 +30,13 @@ def test_estimator_tracks_50_ppm_drift_under_jitter(seed: int) -> None:
     # the minimum latency (0.3 ms) is not observable from arrivals alone; everything else is removed
     assert np.median(errors) < 0.5 and np.max(errors) < 1.5
     assert est.model is not None and abs(est.model.drift_ppm - 50) < 5
+
+
+def test_model_keeps_nanosecond_precision_at_unix_times() -> None:
+    est = OffsetDriftEstimator(min_pairs_for_drift=1000)
+    host0 = 1_765_000_000_123_456_789
+    for i in range(10):
+        est.add(i * 1_000_000, host0 + i * 1_000_000 + 7)  # a constant 7 ns offset above host0
+    # exact to the nanosecond (a float64 offset would round these to multiples of 256 ns)
+    assert est.to_host_ns(5_000_000) == host0 + 5_000_007
+    assert est.to_host_ns(5_000_001) == host0 + 5_000_008
