@@ -20,8 +20,9 @@ backoff like any other open failure (the rest of the rig keeps going).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 from urllib.parse import urlsplit
 
 import numpy as np
@@ -33,6 +34,19 @@ from headrig.errors import ConfigError, ProtocolError
 from headrig.messages import CameraInfo, DepthImage
 
 from .twin import TwinDepthCamera, twin_source
+
+
+class DepthCamera(Protocol):
+    """What the driver reads frames from: :class:`~.twin.TwinDepthCamera` or
+    :class:`~.openni.OpenNI2Camera`."""
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def read(self, timeout_s: float) -> tuple[np.ndarray, int, int, int] | None: ...
+
+    def camera_info(self) -> dict[str, Any]: ...
 
 
 @dataclass(frozen=True)
@@ -94,6 +108,7 @@ class DepthDevice(Device):
         self.lost_frames = 0
         self._last_info_ns = 0
         self._info_fields: dict[str, Any] | None = None
+        self._make: Callable[[], DepthCamera]
         if config.url.startswith("twin://"):
             source = twin_source(config.url.removeprefix("twin://"), opts.width, opts.height, opts.hfov_deg)
             self._info_fields = dict(source.camera_info())

@@ -110,6 +110,10 @@ class TwinDepthCamera:
     def close(self) -> None:
         self._open = False
 
+    def camera_info(self) -> dict[str, Any]:
+        """The source's exact camera model (CameraInfo fields)."""
+        return dict(self.source.camera_info())
+
     def read(self, timeout_s: float) -> tuple[np.ndarray, int, int, int] | None:
         """(depth mm, device time ns, host time ns, frame index), or None if no frame is due yet."""
         if not self._open:

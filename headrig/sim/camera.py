@@ -171,7 +171,7 @@ class RayCamera:
                     continue
                 pts = hull_pts
             hull = cv2.convexHull(pts.astype(np.float32))
-            area, clipped = cv2.intersectConvexConvex(hull, self._canvas_rect)
+            _area, clipped = cv2.intersectConvexConvex(hull, self._canvas_rect)
             if clipped is None or len(clipped) < 3:
                 continue
             polys.append(clipped.reshape(-1, 2))
@@ -196,8 +196,9 @@ class RayCamera:
         lo = np.maximum(lo, 0)
         hi = np.minimum(hi, (w, h))
         fixed = np.round(flat * 4).astype(np.int32)
-        pix_out, sizes = [], []
-        for i, k in enumerate(prims):
+        pix_out: list[np.ndarray] = []
+        sizes: list[int] = []
+        for i in range(len(prims)):
             u0, v0 = int(lo[i, 0]), int(lo[i, 1])
             u1, v1 = int(hi[i, 0]), int(hi[i, 1])
             if u0 >= u1 or v0 >= v1:
@@ -602,7 +603,7 @@ class DepthRenderer:
             sigma = np.full(z.shape, m.sigma_override_mm)
         else:
             sigma = m.sigma_a_mm + m.sigma_b_mm_per_m2 * (zm - 0.4) ** 2
-        noisy = zz + sigma * rng.standard_normal(z.shape, dtype=np.float32)
+        noisy: np.ndarray = zz + sigma * rng.standard_normal(z.shape, dtype=np.float32)
         if m.subpixel > 0:
             disp = f * b / np.maximum(noisy, 1.0)
             disp = np.round(disp * m.subpixel) / m.subpixel

@@ -126,11 +126,11 @@ class Part:
         self.cyl_refl = np.array([x.reflectivity for x in c], dtype=float)
         corners = []
         signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-        for x in b:
-            corners.append(x.center + (signs * x.half) @ x.rot.T)
-        for x in c:
-            half = np.array([x.radius, x.radius, x.half_height])
-            corners.append(x.center + (signs * half) @ x.rot.T)
+        for box in b:
+            corners.append(box.center + (signs * box.half) @ box.rot.T)
+        for cyl in c:
+            half = np.array([cyl.radius, cyl.radius, cyl.half_height])
+            corners.append(cyl.center + (signs * half) @ cyl.rot.T)
         self.local_corners = np.concatenate(corners) if corners else np.zeros((0, 3))
 
     @property
@@ -228,7 +228,7 @@ def cast_boxes(
     cols = np.arange(n)
     t = t_all[idx, cols]
     if not want_surface:
-        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))
+        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))  # type: ignore[return-value]
     axis = np.argmax(tmin[idx, cols], axis=1)
     dsel = d_loc[idx, cols, axis]
     sign = np.where(dsel > 0, -1.0, 1.0)
@@ -289,7 +289,7 @@ def cast_cylinders(
     cols = np.arange(n)
     t = t_all[idx, cols]
     if not want_surface:
-        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))
+        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))  # type: ignore[return-value]
     is_side = t_side[idx, cols] <= t_cap[idx, cols]
     osel = o[idx, 0 if o.shape[1] == 1 else cols]
     p = osel + np.where(np.isfinite(t), t, 0.0)[:, None] * d[idx, cols]

@@ -51,12 +51,12 @@ def object_models(scene: Scene, world: Any) -> list[dict[str, Any]]:
         out.append({"mode": "table", "index": i, "size_mm": [_r(t.size_mm[0]), _r(t.size_mm[1])],
                     "height_mm": _r(t.height_mm), "center_mm": [_r(v) for v in scene.scene_to_world(t.center_mm)],
                     "yaw_deg": _r(_wrap_deg(t.yaw_deg))})
-    for i, c in enumerate(scene.chair):
-        out.append({"mode": "chair", "index": i, "armrests": bool(c.armrests), "seat_height_mm": _r(c.seat_height_mm),
-                    "seat_size_mm": [_r(c.seat_size_mm[0]), _r(c.seat_size_mm[1])],
-                    "back_height_mm": _r(c.back_height_mm),
-                    "center_mm": [_r(v) for v in scene.scene_to_world(c.center_mm)],
-                    "yaw_deg": _r(_wrap_deg(c.yaw_deg))})
+    for i, ch in enumerate(scene.chair):
+        out.append({"mode": "chair", "index": i, "armrests": bool(ch.armrests), "seat_height_mm": _r(ch.seat_height_mm),
+                    "seat_size_mm": [_r(ch.seat_size_mm[0]), _r(ch.seat_size_mm[1])],
+                    "back_height_mm": _r(ch.back_height_mm),
+                    "center_mm": [_r(v) for v in scene.scene_to_world(ch.center_mm)],
+                    "yaw_deg": _r(_wrap_deg(ch.yaw_deg))})
     for i, f in enumerate(scene.furniture):
         fw, fd, fh = f.size_mm
         c = wall_point(scene, f.wall, f.offset_mm + fw / 2, fd / 2)
@@ -66,8 +66,8 @@ def object_models(scene: Scene, world: Any) -> list[dict[str, Any]]:
     for i, b in enumerate(scene.box):
         out.append({"mode": "box", "index": i, "size_mm": [_r(v) for v in b.size_mm],
                     "size_sorted_mm": sorted(_r(v) for v in b.size_mm)})
-    for i, c in enumerate(scene.cylinder):
-        out.append({"mode": "cylinder", "index": i, "diameter_mm": _r(c.diameter_mm), "height_mm": _r(c.height_mm)})
+    for i, cy in enumerate(scene.cylinder):
+        out.append({"mode": "cylinder", "index": i, "diameter_mm": _r(cy.diameter_mm), "height_mm": _r(cy.height_mm)})
     for i, a in enumerate(scene.articulated):
         point, direction = world.articulated_axis_scene(i)
         m: dict[str, Any] = {"mode": "articulated", "index": i, "joint": a.kind,
@@ -133,7 +133,7 @@ def ground_truth(sim: Simulation) -> dict[str, Any]:
         "session": {
             "mode": sim.mode, "target": sim.target, "seed": sim.seed, "resolution": sim.resolution,
             "start_ns": t0, "duration_s": _r(sim.duration_s, 6),
-            "recording_start_ns": t0 + int(round(getattr(sim, "start_s", 0.0) * 1e9)),
+            "recording_start_ns": t0 + round(getattr(sim, "start_s", 0.0) * 1e9),
             "segments": [{"mode": sg.mode, "target": sg.target, "start_ns": t0 + int(sg.start_s * 1e9),
                           "end_ns": t0 + int(sg.end_s * 1e9)} for sg in segs],
             "presses": [{"t_ns": t0 + int(p.t_s * 1e9), "key": p.key, "value": p.value}

@@ -166,7 +166,7 @@ def start_sim(scene_path: str | Path, rig: RigConfig, mode: str | None = None, s
             devices.append(dataclasses.replace(dev, url=url, options={**dev.options, "rate_hz": sim.imu_rate_hz}))
         elif dev.kind == "remote":
             keys = remote_keys(dict(rig.modes.buttons)) or ("KEY_ENTER",)
-            remote = RemoteTwin(keys=keys, layout=str(dev.options.get("layout", "64")))  # type: ignore[arg-type]
+            remote = RemoteTwin(keys=keys, layout="32" if str(dev.options.get("layout", "64")) == "32" else "64")
             for t_ns, key, value in sim.sources.remote_events(t0, t0 + round(sim.duration_s * 1e9) + 1):
                 remote.push(mono0 + (t_ns - t0), key, value)
             url = register_remote(name, remote)

@@ -112,8 +112,9 @@ class Mount:
     trans_mm: np.ndarray
 
     def transform(self, stamp_ns: int, parent: str = "head") -> FrameTransform:
-        return FrameTransform(stamp_ns, parent, self.frame_id, tuple(float(v) / 1000.0 for v in self.trans_mm),
-                              matrix_to_quat_xyzw(self.rot))
+        t = self.trans_mm
+        return FrameTransform(stamp_ns, parent, self.frame_id, (float(t[0]) / 1000.0, float(t[1]) / 1000.0,
+                                                                 float(t[2]) / 1000.0), matrix_to_quat_xyzw(self.rot))
 
 
 @dataclass(frozen=True)

@@ -692,6 +692,6 @@ def check_layout(scene: Scene) -> None:
         if p.offset_mm + p.size_mm[0] > wall_length(scene, p.wall) or p.bottom_mm + p.size_mm[1] > h:
             raise ConfigError(f"{src}: [[poster]] #{i + 1} does not fit on wall {p.wall}")
     for i, a in enumerate(scene.articulated):
-        c = a.part_center_along_mm
-        if c - a.part_size_mm[0] / 2 < -1e-6 or c + a.part_size_mm[0] / 2 > a.body_size_mm[0] + 1e-6:
+        centre = a.part_center_along_mm
+        if centre - a.part_size_mm[0] / 2 < -1e-6 or centre + a.part_size_mm[0] / 2 > a.body_size_mm[0] + 1e-6:
             raise ConfigError(f"{src}: [[articulated]] #{i + 1}: the part does not fit the body's width")

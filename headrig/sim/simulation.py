@@ -153,7 +153,7 @@ class Simulation:
     def head_pose_world(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
         """Head position (m) and orientation (xyzw) in ``world`` at a session time."""
         rot, pos = self.session.trajectory.pose(t_s)
-        w = self.scene.scene_to_world(pos)
+        w = self.scene.scene_to_world([float(v) for v in pos])
         return (w[0] / 1000.0, w[1] / 1000.0, w[2] / 1000.0), matrix_to_quat_xyzw(rot)
 
     # ------------------------------------------------------------------ the recording

@@ -257,8 +257,8 @@ class MotionScript:
             yaws = []
             pitches = []
             for xi, yi in zip(x, y):
-                target = look_at(xi, yi) if callable(look_at) else look_at
-                a, p = aim(xi, yi, start[2], target)
+                looked_at = look_at(xi, yi) if callable(look_at) else look_at
+                a, p = aim(xi, yi, start[2], looked_at)
                 yaws.append(math.radians(a + 90.0))
                 pitches.append(math.radians(p))
             yaw = np.unwrap(np.array(yaws))

@@ -325,11 +325,11 @@ class World:
         if c.armrests:
             ah = c.armrest_height_mm
             for ex in (-1, 1):
-                x = ex * (sw / 2 + 35)
-                boxes.append(Box(np.array([x, -0.05 * sd, ah - 15]), np.array([30.0, 0.4 * sd, 15.0]),
+                x_arm = ex * (sw / 2 + 35)
+                boxes.append(Box(np.array([x_arm, -0.05 * sd, ah - 15]), np.array([30.0, 0.4 * sd, 15.0]),
                                  materials=(fab,), tag=f"chair{i}:armrest", reflectivity=0.35))
-                for ey in (-0.3, 0.25):
-                    cyls.append(Cylinder(np.array([x, ey * sd, (sh - seat_th + ah - 30) / 2]), 11.0,
+                for along in (-0.3, 0.25):
+                    cyls.append(Cylinder(np.array([x_arm, along * sd, (sh - seat_th + ah - 30) / 2]), 11.0,
                                          (ah - 30 - (sh - seat_th)) / 2, materials=(frame,), tag=f"chair{i}:armpost"))
         part = Part(f"chair{i}", boxes, cyls)
         return part.set_pose(rot_z(c.yaw_deg), np.array([c.center_mm[0], c.center_mm[1], 0.0]))

@@ -3,6 +3,7 @@ OpenNI2 backend is missing."""
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -56,7 +57,7 @@ def test_a_slow_host_loses_frames_and_the_driver_counts_them():
         assert frame is not None
         indices.append(frame[3])
         time.sleep(0.035)  # the host takes 3.5 frame periods per frame
-    assert cam.dropped >= 6 and all(b - a >= 2 for a, b in zip(indices, indices[1:]))
+    assert cam.dropped >= 6 and all(b - a >= 2 for a, b in itertools.pairwise(indices))
 
 
 def test_registered_twin_source_serves_its_frames():

@@ -11,7 +11,15 @@ from headrig.bus import Envelope
 from headrig.drivers.imu.device import ImuDecoder
 from headrig.drivers.remote import protocol as evdev
 from headrig.drivers.urg.protocol import URG_04LX, StreamDecoder, ranges_from_values
-from headrig.messages import CameraInfo, ImuSample, LaserScan, ModeChange, RawBytes, RemoteEvent, StereoFramePair
+from headrig.messages import (
+    CameraInfo,
+    ImuSample,
+    LaserScan,
+    ModeChange,
+    RawBytes,
+    RemoteEvent,
+    StereoFramePair,
+)
 from headrig.sim.simulation import Simulation
 
 from .conftest import scene_from
@@ -57,7 +65,7 @@ def _topic(envs: list[Envelope], topic: str) -> list[Envelope]:
 
 @pytest.mark.parametrize("name", ["horizontal", "vertical"])
 def test_urg_scans_are_the_decoded_raw_bytes(recorded, name):
-    sim, envs, devices = recorded
+    _sim, envs, _devices = recorded
     scans = [e.message for e in _topic(envs, f"/laser/{name}/scan")]
     raw = [e.message for e in _topic(envs, f"/raw/{name}")]
     tx = b"".join(e.message.data for e in _topic(envs, f"/raw/{name}/tx"))
@@ -88,7 +96,7 @@ def test_urg_scans_are_the_decoded_raw_bytes(recorded, name):
 def test_urg_stamps_are_the_first_value_time_within_a_millisecond(recorded, name):
     """stamp = host time of ranges_mm[0] = step-0 time + 44 steps, from the driver's clock model over a
     drifting 24-bit device clock and a jittery USB link."""
-    sim, envs, devices = recorded
+    _sim, envs, devices = recorded
     scans = [e.message for e in _topic(envs, f"/laser/{name}/scan")]
     sent = devices[name].twin.sent_scans
     step_ns = URG_04LX.step_period_ns
@@ -103,7 +111,7 @@ def test_urg_stamps_are_the_first_value_time_within_a_millisecond(recorded, name
 
 
 def test_imu_samples_are_the_decoded_xsens_bytes(recorded):
-    sim, envs, devices = recorded
+    _sim, envs, _devices = recorded
     samples = [e.message for e in _topic(envs, "/imu/data")]
     mags = [e.message for e in _topic(envs, "/imu/mag")]
     raw = _topic(envs, "/raw/imu")
@@ -132,7 +140,7 @@ def test_imu_samples_are_the_decoded_xsens_bytes(recorded):
 
 
 def test_remote_events_and_mode_switches_come_from_the_real_decoder_and_mode_manager(recorded):
-    sim, envs, devices = recorded
+    sim, envs, _devices = recorded
     events = [e.message for e in _topic(envs, "/remote/joy")]
     raw = b"".join(e.message.data for e in _topic(envs, "/raw/remote"))
     decoded = [d.event for d in evdev.InputEventDecoder("64").feed(raw) if d.valid]
@@ -150,12 +158,12 @@ def test_remote_events_and_mode_switches_come_from_the_real_decoder_and_mode_man
 
 
 def test_stereo_pairs_and_camera_info_as_the_stereo_driver_publishes_them(recorded):
-    sim, envs, devices = recorded
+    sim, envs, _devices = recorded
     pairs = _topic(envs, "/stereo")
     infos = [e.message for e in _topic(envs, "/stereo/left/camera_info")]
     assert 85 <= len(pairs) <= 90
     calib = sim.sources.stereo.calibration
-    left, right = calib.camera_infos(infos[0].stamp_ns, "camera_left", "camera_right")
+    left, _right = calib.camera_infos(infos[0].stamp_ns, "camera_left", "camera_right")
     assert isinstance(infos[0], CameraInfo) and infos[0] == left
     first = pairs[0].message
     assert isinstance(first, StereoFramePair) and first.left.shape == (240, 320, 3) and first.encoding == "rgb8"
