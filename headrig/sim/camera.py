@@ -346,7 +346,8 @@ def shade_pixels(lib: MaterialLibrary, t: np.ndarray, face: np.ndarray, cos_view
         cosv[part_sel] = np.abs(part_normal[:, 0] * dsel[0] + part_normal[:, 1] * dsel[1]
                                 + part_normal[:, 2] * dsel[2])
     finite = np.isfinite(t)
-    tt = np.where(finite, t, np.float32(1e5))
+    all_finite = bool(finite.all())  # the room is closed: every ray hits something
+    tt = t if all_finite else np.where(finite, t, np.float32(1e5))
     footprint = tt * pixel_angle / np.maximum(cosv, np.float32(0.15))
     albedo = lib.sample(material, u, v, footprint)
     albedo *= shading[:, None]
@@ -365,7 +366,8 @@ def shade_pixels(lib: MaterialLibrary, t: np.ndarray, face: np.ndarray, cos_view
         norm = np.sqrt(hx * hx + hy * hy + hz * hz) + np.float32(1e-9)
         nh = np.clip((normal[:, 0] * hx + normal[:, 1] * hy + normal[:, 2] * hz) / norm, 0.0, 1.0)
         albedo[shiny] += (spec[shiny] * nh ** 40 * 0.8)[:, None]
-    albedo[~finite] = 0.0
+    if not all_finite:
+        albedo[~finite] = 0.0
     return albedo
 
 
@@ -480,8 +482,9 @@ class StereoRenderer:
         (rl, pl), (rr, pr), omega_head = self.camera_poses(t_s)
         p = self.trajectory.evaluate(t_s)
         parts = self.world.parts(self.state_at(t_s), p.rot[0], p.pos_mm[0])
-        left = render_view(self.camera, rl, pl, self.world, parts)
-        right = render_view(self.camera, rr, pr, self.world, parts)
+        prims = PrimitiveSet(parts)
+        left = render_view(self.camera, rl, pl, self.world, parts, prims=prims)
+        right = render_view(self.camera, rr, pr, self.world, parts, prims=prims)
         self.last_depth_left = left.depth_mm
         self.last_render_left = left
         self._update_gain(left.radiance, t_s)

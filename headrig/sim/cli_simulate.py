@@ -25,6 +25,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help="noise and behaviour seed (default: the scene's)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="cut the session (or hold still at its end) to S seconds")
+    p.add_argument("--start", type=float, default=0.0, metavar="S",
+                   help="start recording S seconds into the session (the devices come up then)")
+    p.add_argument("--depth-resolution", choices=("qvga", "vga"), default=None,
+                   help="depth camera mode (default: the scene's [sensors.depth] size, 640x480)")
     p.add_argument("--rig", default=None, help="rig file with the devices' frames and extrinsics "
                                                "(default: the built-in simulated rig)")
     p.add_argument("--image-format", choices=("raw", "png"), default="raw",
@@ -40,22 +44,25 @@ def main(args: argparse.Namespace) -> int:
 
     t_start = time.monotonic()
     sim = Simulation.from_files(args.scene, args.mode, args.rig, target=args.target,
-                                resolution=args.resolution, seed=args.seed, duration_s=args.duration)
+                                resolution=args.resolution, seed=args.seed, duration_s=args.duration,
+                                start_s=args.start, depth_resolution=args.depth_resolution)
     bar = ProgressBar("simulate", enabled=False if (args.no_progress or args.json) else None, unit="s")
     try:
         path = sim.write(Path(args.output), image_format=args.image_format, progress=bar.update)
     finally:
         bar.close()
     wall = time.monotonic() - t_start
+    recorded_s = sim.duration_s - sim.start_s
     summary = {"output": str(path), "scene": sim.scene.name, "mode": args.mode, "seed": sim.seed,
                "resolution": args.resolution, "duration_s": round(sim.duration_s, 3),
-               "wall_s": round(wall, 3), "realtime_factor": round(sim.duration_s / wall, 3),
+               "start_s": round(sim.start_s, 3), "wall_s": round(wall, 3),
+               "realtime_factor": round(recorded_s / wall, 3),
                "segments": [[s.mode, s.target, round(s.start_s, 3), round(s.end_s, 3)]
                             for s in sim.session.segments],
                "bytes": path.stat().st_size}
     if args.json:
         print(json.dumps(summary, sort_keys=True))
     else:
-        print(f"wrote {path} ({summary['bytes'] / 1e6:.1f} MB): {sim.duration_s:.1f} s of '{args.mode}' in "
+        print(f"wrote {path} ({summary['bytes'] / 1e6:.1f} MB): {recorded_s:.1f} s of '{args.mode}' in "
               f"{sim.scene.name} in {wall:.1f} s ({summary['realtime_factor']:.2f}x real time)")
     return 0
