@@ -20,8 +20,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", required=True, choices=MODES, help="what the wearer does")
     p.add_argument("--target", type=int, default=None,
                    help="which object of the mode's kind (0-based); default: every one in turn")
-    p.add_argument("--resolution", choices=("qvga", "vga"), default="qvga",
-                   help="stereo resolution: qvga = 320x240 at 30 fps, vga = 640x480 at 15 fps (default qvga)")
+    p.add_argument("--resolution", choices=("qvga", "vga"), default=None,
+                   help="stereo resolution: qvga = 320x240 at 30 fps, vga = 640x480 at 15 fps (default: the "
+                        "size the rig's stereo options give, else qvga)")
     p.add_argument("--seed", type=int, default=None, help="noise and behaviour seed (default: the scene's)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="cut the session (or hold still at its end) to S seconds")
@@ -40,12 +41,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from headrig.progress import ProgressBar
+    from headrig.sim.live import rig_resolution
+    from headrig.sim.rig import load_sim_rig
+    from headrig.sim.scene import load_scene
     from headrig.sim.simulation import Simulation
 
     t_start = time.monotonic()
-    sim = Simulation.from_files(args.scene, args.mode, args.rig, target=args.target,
-                                resolution=args.resolution, seed=args.seed, duration_s=args.duration,
-                                start_s=args.start, depth_resolution=args.depth_resolution)
+    rig = load_sim_rig(args.rig)
+    resolution = args.resolution or rig_resolution(rig.config, default="qvga")
+    sim = Simulation(load_scene(args.scene), args.mode, rig, target=args.target, resolution=resolution,
+                     seed=args.seed, duration_s=args.duration, start_s=args.start,
+                     depth_resolution=args.depth_resolution)
     bar = ProgressBar("simulate", enabled=False if (args.no_progress or args.json) else None, unit="s")
     try:
         path = sim.write(Path(args.output), image_format=args.image_format, progress=bar.update)
@@ -54,7 +60,7 @@ def main(args: argparse.Namespace) -> int:
     wall = time.monotonic() - t_start
     recorded_s = sim.duration_s - sim.start_s
     summary = {"output": str(path), "scene": sim.scene.name, "mode": args.mode, "seed": sim.seed,
-               "resolution": args.resolution, "duration_s": round(sim.duration_s, 3),
+               "resolution": resolution, "duration_s": round(sim.duration_s, 3),
                "start_s": round(sim.start_s, 3), "wall_s": round(wall, 3),
                "realtime_factor": round(recorded_s / wall, 3),
                "segments": [[s.mode, s.target, round(s.start_s, 3), round(s.end_s, 3)]

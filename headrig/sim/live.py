@@ -51,10 +51,12 @@ def _split_scene(scene: str | Path) -> tuple[Path, str | None]:
     return Path(text), None
 
 
-def _resolution(rig: RigConfig) -> str:
+def rig_resolution(rig: RigConfig, default: str = "vga") -> str:
+    """The rendered resolution a rig's stereo device asks for (``default`` when its options name no size;
+    the stereo driver's own default is 640x480)."""
     stereo = next((d for d in rig.devices if d.enabled and d.kind == "stereo"), None)
-    if stereo is None:
-        return "qvga"
+    if stereo is None or ("width" not in stereo.options and "height" not in stereo.options):
+        return default
     size = (int(stereo.options.get("width", 640)), int(stereo.options.get("height", 480)))
     if size not in _RESOLUTION_OF_SIZE:
         raise ConfigError(f"{rig.source or 'rig'}: device {stereo.name!r}: the simulator renders 320x240 or "
@@ -134,7 +136,7 @@ def start_sim(scene_path: str | Path, rig: RigConfig, mode: str | None = None, s
     # the wearer's clock starts now; the devices open in the first second, while the wearer stands still
     t0 = now_ns()
     mono0 = monotonic_ns()
-    sim = Simulation(scene, mode, sim_rig, resolution=_resolution(rig), seed=seed, t0_ns=t0)
+    sim = Simulation(scene, mode, sim_rig, resolution=rig_resolution(rig), seed=seed, t0_ns=t0)
     rng = np.random.default_rng([sim.seed, 0x11FE])
     undo: list[Any] = []
     devices: list[DeviceConfig] = []
