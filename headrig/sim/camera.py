@@ -162,9 +162,10 @@ class RayCamera:
         candidates = np.nonzero((all_front & on_canvas) | (front.any(axis=1) & ~all_front))[0]
         polys: list[np.ndarray] = []
         prims: list[int] = []
+        corners_px = np.stack([px, py], axis=-1).astype(np.float32)
         for k in candidates:
             if all_front[k]:
-                pts = np.column_stack([px[k], py[k]])
+                pts = corners_px[k]
             else:
                 hull_pts = self.project_hulls(cam_pts[k])
                 if hull_pts is None:

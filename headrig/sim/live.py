@@ -139,68 +139,73 @@ def start_sim(scene_path: str | Path, rig: RigConfig, mode: str | None = None, s
     sim = Simulation(scene, mode, sim_rig, resolution=rig_resolution(rig), seed=seed, t0_ns=t0)
     rng = np.random.default_rng([sim.seed, 0x11FE])
     undo: list[Any] = []
-    devices: list[DeviceConfig] = []
-    for i, dev in enumerate(rig.devices):
-        if not dev.enabled:
-            devices.append(dev)
-            continue
-        name = dev.name
-        if dev.kind == "urg":
-            laser = scene.sensors.laser
-            twin = UrgTwin(sim.sources.lasers[name], serial=str(dev.options.get("serial") or f"H{i + 1:07d}"),
-                           drift_ppm=float(rng.normal(0.0, laser.clock_drift_sigma_ppm)),
-                           counter_start_ms=int(rng.integers(0, 1 << 24)), seed=int(rng.integers(1 << 31)),
-                           record=False)
-            url = register_urg(name, twin)
-            undo.append(lambda name=name: unregister_urg(name))
-            devices.append(dataclasses.replace(dev, url=url, options={**dev.options, "alternate_urls": []}))
-        elif dev.kind == "imu":
-            source = sim.sources.imu
-            assert source is not None
-            protocol = str(dev.options.get("protocol", "xsens"))
-            if protocol not in ("xsens", "witmotion"):
-                raise ConfigError(f"device {name!r}: the simulator's IMU twin speaks xsens or witmotion, "
-                                  f"found protocol {protocol!r}")
-            imu = LiveImuTwin(protocol, sim.imu_rate_hz, source, mono0,
-                              float(rng.normal(0.0, scene.sensors.imu.clock_drift_sigma_ppm)))
-            url = register_imu(name, imu)
-            undo.append(lambda name=name: unregister_imu(name))
-            devices.append(dataclasses.replace(dev, url=url, options={**dev.options, "rate_hz": sim.imu_rate_hz}))
-        elif dev.kind == "remote":
-            keys = remote_keys(dict(rig.modes.buttons)) or ("KEY_ENTER",)
-            remote = RemoteTwin(keys=keys, layout="32" if str(dev.options.get("layout", "64")) == "32" else "64")
-            for t_ns, key, value in sim.sources.remote_events(t0, t0 + round(sim.duration_s * 1e9) + 1):
-                remote.push(mono0 + (t_ns - t0), key, value)
-            url = register_remote(name, remote)
-            undo.append(lambda name=name: unregister_remote(name))
-            devices.append(dataclasses.replace(dev, url=url, options={**dev.options, "keys": list(keys)}))
-        elif dev.kind == "stereo":
-            renderer = sim.sources.stereo
-            assert renderer is not None
-            stereo_twin.register_twin(name, renderer)
-            undo.append(lambda name=name: stereo_twin.unregister_twin(name))
-            w, h = renderer.intr.width, renderer.intr.height
-            options = {**dev.options, "width": w, "height": h, "fps": renderer.fps, "calibration": "",
-                       "calibration_right": "", "realtime": True, "layout": "side_by_side",
-                       "drop_probability": scene.sensors.camera.drop_per_1000 / 1000.0}
-            devices.append(dataclasses.replace(dev, url=f"twin://{name}", options=options))
-        elif dev.kind == "depth":
-            source_d = sim.sources.depth
-            if source_d is None:
-                from headrig.sim.camera import DepthRenderer
-                from headrig.sim.simulation import _rng
+    try:
+        devices: list[DeviceConfig] = []
+        for i, dev in enumerate(rig.devices):
+            if not dev.enabled:
+                devices.append(dev)
+                continue
+            name = dev.name
+            if dev.kind == "urg":
+                laser = scene.sensors.laser
+                twin = UrgTwin(sim.sources.lasers[name], serial=str(dev.options.get("serial") or f"H{i + 1:07d}"),
+                               drift_ppm=float(rng.normal(0.0, laser.clock_drift_sigma_ppm)),
+                               counter_start_ms=int(rng.integers(0, 1 << 24)), seed=int(rng.integers(1 << 31)),
+                               record=False)
+                url = register_urg(name, twin)
+                undo.append(lambda name=name: unregister_urg(name))
+                devices.append(dataclasses.replace(dev, url=url, options={**dev.options, "alternate_urls": []}))
+            elif dev.kind == "imu":
+                source = sim.sources.imu
+                assert source is not None
+                protocol = str(dev.options.get("protocol", "xsens"))
+                if protocol not in ("xsens", "witmotion"):
+                    raise ConfigError(f"device {name!r}: the simulator's IMU twin speaks xsens or witmotion, "
+                                      f"found protocol {protocol!r}")
+                imu = LiveImuTwin(protocol, sim.imu_rate_hz, source, mono0,
+                                  float(rng.normal(0.0, scene.sensors.imu.clock_drift_sigma_ppm)))
+                url = register_imu(name, imu)
+                undo.append(lambda name=name: unregister_imu(name))
+                devices.append(dataclasses.replace(dev, url=url, options={**dev.options, "rate_hz": sim.imu_rate_hz}))
+            elif dev.kind == "remote":
+                keys = remote_keys(dict(rig.modes.buttons)) or ("KEY_ENTER",)
+                remote = RemoteTwin(keys=keys, layout="32" if str(dev.options.get("layout", "64")) == "32" else "64")
+                for t_ns, key, value in sim.sources.remote_events(t0, t0 + round(sim.duration_s * 1e9) + 1):
+                    remote.push(mono0 + (t_ns - t0), key, value)
+                url = register_remote(name, remote)
+                undo.append(lambda name=name: unregister_remote(name))
+                devices.append(dataclasses.replace(dev, url=url, options={**dev.options, "keys": list(keys)}))
+            elif dev.kind == "stereo":
+                renderer = sim.sources.stereo
+                assert renderer is not None
+                stereo_twin.register_twin(name, renderer)
+                undo.append(lambda name=name: stereo_twin.unregister_twin(name))
+                w, h = renderer.intr.width, renderer.intr.height
+                options = {**dev.options, "width": w, "height": h, "fps": renderer.fps, "calibration": "",
+                           "calibration_right": "", "realtime": True, "layout": "side_by_side",
+                           "drop_probability": scene.sensors.camera.drop_per_1000 / 1000.0}
+                devices.append(dataclasses.replace(dev, url=f"twin://{name}", options=options))
+            elif dev.kind == "depth":
+                source_d = sim.sources.depth
+                if source_d is None:
+                    from headrig.sim.camera import DepthRenderer
+                    from headrig.sim.simulation import _rng
 
-                assert sim.rig.depth is not None
-                source_d = DepthRenderer(sim.world, sim.session.trajectory, sim.session.state_at, sim.rig.depth.mount,
-                                         scene.sensors.depth, _rng(sim.seed, "depth"), t0)
-            url = depth_twin.register_twin(name, source_d)
-            undo.append(lambda name=name: depth_twin.unregister_twin(name))
-            model = scene.sensors.depth
-            devices.append(dataclasses.replace(dev, url=url, options={
-                **dev.options, "width": model.width, "height": model.height, "fps": model.rate_hz,
-                "hfov_deg": model.hfov_deg}))
-        else:
-            raise ConfigError(f"device {name!r}: the simulator has no twin for device kind {dev.kind!r}")
+                    assert sim.rig.depth is not None
+                    source_d = DepthRenderer(sim.world, sim.session.trajectory, sim.session.state_at, sim.rig.depth.mount,
+                                             scene.sensors.depth, _rng(sim.seed, "depth"), t0)
+                url = depth_twin.register_twin(name, source_d)
+                undo.append(lambda name=name: depth_twin.unregister_twin(name))
+                model = scene.sensors.depth
+                devices.append(dataclasses.replace(dev, url=url, options={
+                    **dev.options, "width": model.width, "height": model.height, "fps": model.rate_hz,
+                    "hfov_deg": model.hfov_deg}))
+            else:
+                raise ConfigError(f"device {name!r}: the simulator has no twin for device kind {dev.kind!r}")
+    except BaseException:
+        for unregister in undo:
+            unregister()
+        raise
     log.info("simulating %s (%s, %.0f s of script) with %d device twins", path, mode, sim.duration_s, len(undo))
     return dataclasses.replace(rig, devices=tuple(devices)), SimController(sim, undo)
 
