@@ -44,12 +44,20 @@ def run(argv: list[str]) -> dict[str, Any]:
     args = p.parse_args(argv)
     import cv2
 
+    threads_before = cv2.getNumThreads()
+    cv2.setNumThreads(args.threads)
+    try:
+        return _bench(args)
+    finally:
+        cv2.setNumThreads(threads_before)
+
+
+def _bench(args: argparse.Namespace) -> dict[str, Any]:
     from headrig.sim.demo import default_scene_path
     from headrig.sim.scene import load_scene
     from headrig.sim.simulation import Simulation
     from headrig.sim.world import World
 
-    cv2.setNumThreads(args.threads)
     scene = load_scene(args.scene or default_scene_path())
     world = World(scene)
     out: dict[str, Any] = {"scene": scene.name, "modes": args.modes, "session_s_per_mode": args.seconds,
