@@ -7,10 +7,14 @@ recording's message stream.
 >>> sim.sources.stereo(t_ns)                   # (left_rgb, right_rgb)            (stereo twin frame_source)
 >>> sim.sources.remote_events(t0_ns, t1_ns)    # [(t_ns, key_name, value)]         (remote twin)
 >>> sim.ground_truth()                         # the JSON written as MCAP metadata headrig.ground_truth
+>>> sim.device_streams()                       # each device's twin + driver host in virtual time
 >>> for env in sim.envelopes(): ...            # bus Envelopes in log-time order (what a recording holds)
 
-Times are on the simulated host clock: the session starts at ``t0_ns`` (fixed, so a seed reproduces a log
-byte for byte). Device clocks drift against it like real crystals.
+The recording is made of the devices' own output: each source feeds its device twin, whose bytes go through
+the driver's decoder and clock model (:mod:`headrig.sim.devices`), so it holds what the live drivers would
+publish, ``/raw/<device>`` bytes included. Times are on the simulated host clock: the session starts at
+``t0_ns`` (fixed, so a seed reproduces a log byte for byte); ``start_s`` starts the recording later in the
+session. Device clocks drift against the host's like real crystals.
 """
 
 from __future__ import annotations
