@@ -1,0 +1,393 @@
+"""Surface extraction from one organised depth image (paper section III-A, V-B).
+
+Pipeline per frame, all vectorised (numpy + OpenCV):
+
+1. depth → 3-D points with the pinhole intrinsics, on a grid of every ``step``-th pixel (default 2: a
+   640×480 image is processed as 320×240, which keeps 76 800 measured points per frame and makes the
+   whole extraction a few milliseconds; ``step=1`` processes every pixel);
+2. normals of the triangle patches (i, j), (i+n, j), (i, j+m) with n = m = 4 image pixels, smoothed
+   over the neighbours within ±4 pixels (the patch tangents are averaged before the cross product, so
+   a noisy patch cannot dominate), oriented towards the camera;
+3. region growing as an edge mask + connected components: two neighbours belong to one surface when
+   their depth difference is below ``d_threshold(z)`` and the angle between the normals n = m = 4 pixels
+   apart is below ``angle_threshold_deg`` (equation 1); regions then grow back over the edge band into
+   depth-continuous unlabelled pixels;
+4. per surface: the ellipsoid fit (centre, three axes, their lengths, area), the mean normal, contour
+   points and a small sample of points + normals kept for the later modelling steps.
+
+Everything is in millimetres in the camera's optical frame (x right, y down, z forward).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+#: Kinect-like default intrinsics for 640×480 (fx = fy = 525, principal point at the image centre);
+#: scaled with the image size when a depth image arrives without a CameraInfo.
+DEFAULT_FOCAL_640 = 525.0
+
+
+@dataclass(frozen=True, slots=True)
+class Intrinsics:
+    """Pinhole intrinsics of the depth image (pixels)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    @staticmethod
+    def default_for(width: int, height: int) -> Intrinsics:
+        """Kinect-like intrinsics (fx = fy = 525 at 640×480, 62.7° horizontal FOV) scaled to the size."""
+        scale = width / 640.0
+        return Intrinsics(DEFAULT_FOCAL_640 * scale, DEFAULT_FOCAL_640 * scale,
+                          (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+
+    @staticmethod
+    def from_k(k: tuple[float, ...] | list[float], width: int, height: int) -> Intrinsics:
+        return Intrinsics(float(k[0]), float(k[4]), float(k[2]), float(k[5]), width, height)
+
+    def scaled_to(self, width: int, height: int) -> Intrinsics:
+        """The same camera at another image size (e.g. a depth stream at half the colour resolution)."""
+        if width == self.width and height == self.height:
+            return self
+        sx, sy = width / self.width, height / self.height
+        return Intrinsics(self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5,
+                          width, height)
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentationParams:
+    """Thresholds of the region growing (equation 1) and of what counts as a surface."""
+
+    step: int = 2                      # process every step-th pixel
+    patch_px: int = 4                  # n = m = 4: triangle patch size in image pixels
+    smooth_px: int = 4                 # normals smoothed over neighbours within ±4 image pixels
+    depth_noise_mm: float = 5.0        # σ of the depth noise at 1 m (grows as z²: Kinect-like)
+    angle_threshold_deg: float = 20.0  # normals n = m = 4 px apart differing more than this break
+    min_region_px: int = 600           # smallest surface, in image pixels (divided by step²)
+    grow_iterations: int = 6           # grid steps the regions grow back over the edge band
+    samples_per_surface: int = 256     # points (+ normals) kept per surface for modelling
+    contour_points: int = 240          # contour points kept per surface
+
+    def depth_threshold_mm(self, z_mm: np.ndarray) -> np.ndarray:
+        """Largest depth step between neighbouring grid pixels of one surface at depth ``z_mm``.
+
+        Noise term (4√2 σ(z), σ = depth_noise_mm · max(1, (z/1 m)²)) plus the step of a surface seen at
+        60° incidence over one grid spacing.
+        """
+        z_m = z_mm * 1e-3
+        sigma = self.depth_noise_mm * np.maximum(1.0, z_m * z_m)
+        slope = self.step * z_mm / DEFAULT_FOCAL_640 * 1.7320508
+        return 5.657 * sigma + slope
+
+
+@dataclass(slots=True, eq=False)
+class Surface:
+    """One extracted surface of one frame (camera frame, mm) and its descriptor."""
+
+    label: int
+    n_px: int                   # grid pixels
+    centre_mm: np.ndarray       # ellipsoid centre (3,)
+    axes: np.ndarray            # 3×3, columns = major, middle, minor (normal) axis; right-handed
+    sigmas_mm: np.ndarray       # standard deviations along the axes (3,)
+    area_mm2: float             # ellipse area π·(2σ1)(2σ2) (= w·h·π/3 for a w×h rectangle)
+    normal: np.ndarray          # mean pixel normal, towards the camera (3,)
+    contour_mm: np.ndarray      # K×3 contour points
+    sample_mm: np.ndarray       # S×3 sample of the surface points
+    sample_normals: np.ndarray  # S×3 their normals
+    bbox_px: tuple[int, int, int, int] = (0, 0, 0, 0)   # x0, y0, x1, y1 in image pixels
+    histogram: np.ndarray | None = None   # shape-context descriptor (filled by correspondence)
+    r_max_mm: float = 0.0
+
+    @property
+    def planarity(self) -> float:
+        """σ3 / σ2: ~0 for a plane, ~0.4 for a half cylinder seen from the side."""
+        return float(self.sigmas_mm[2] / max(self.sigmas_mm[1], 1e-6))
+
+
+@dataclass(slots=True, eq=False)
+class FrameSurfaces:
+    """What one depth frame leaves for the modelling: its surfaces and its grid label image."""
+
+    stamp_ns: int
+    frame_id: str
+    surfaces: list[Surface]
+    labels: np.ndarray             # grid label image (uint16, 0 = no surface)
+    step: int
+    intrinsics: Intrinsics
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+class RayGrid:
+    """Per-pixel ray factors ((u - cx)/fx, (v - cy)/fy) for one grid, cached per intrinsics and step."""
+
+    def __init__(self, intr: Intrinsics, step: int) -> None:
+        u = np.arange(0, intr.width, step, dtype=np.float32)
+        v = np.arange(0, intr.height, step, dtype=np.float32)
+        self.intrinsics = intr
+        self.step = step
+        self.xr = np.ascontiguousarray(np.broadcast_to(((u - intr.cx) / intr.fx)[None, :], (len(v), len(u))))
+        self.yr = np.ascontiguousarray(np.broadcast_to(((v - intr.cy) / intr.fy)[:, None], (len(v), len(u))))
+        self.shape = (len(v), len(u))
+
+
+def grid_depth(depth_mm: np.ndarray, step: int) -> np.ndarray:
+    """Every step-th pixel of a depth image in mm, float32, 0 where there is no measurement."""
+    z = depth_mm[::step, ::step]
+    z = np.nan_to_num(z.astype(np.float32, copy=False), nan=0.0, posinf=0.0, neginf=0.0)
+    z[z < 0] = 0.0
+    return np.ascontiguousarray(z)
+
+
+def points_from_depth(z: np.ndarray, rays: RayGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """X, Y (mm) of grid depth ``z`` (0 → 0)."""
+    return cv2.multiply(z, rays.xr), cv2.multiply(z, rays.yr), z
+
+
+def compute_normals(x: np.ndarray, y: np.ndarray, z: np.ndarray, params: SegmentationParams,
+                    jump_mm: np.ndarray | None = None) -> np.ndarray:
+    """Unit normals (H×W×3, towards the camera; 0 where undefined) of the smoothed triangle patches.
+
+    The patch tangents P(i, j+s) - P(i, j-s) and P(i+s, j) - P(i-s, j) (s = patch_px / step grid
+    pixels, i.e. the two triangle patches of n = m = 4 around the pixel) are dropped where they span
+    a missing pixel or a depth jump, box-averaged over ±smooth_px, and crossed.
+    """
+    s = max(1, params.patch_px // params.step)
+    k = 2 * max(1, params.smooth_px // params.step) + 1
+    valid = (z > 0).astype(np.float32)
+    h, w = z.shape
+    vx = np.zeros_like(valid)
+    vy = np.zeros_like(valid)
+    cv2.multiply(valid[:, 2 * s:], valid[:, :-2 * s], dst=vx[:, s:-s])
+    cv2.multiply(valid[2 * s:], valid[:-2 * s], dst=vy[s:-s])
+    if jump_mm is not None:
+        # a tangent across a depth jump belongs to no surface
+        lim = jump_mm * (2 * s)
+        vx[:, s:-s] *= (np.abs(z[:, 2 * s:] - z[:, :-2 * s]) < lim[:, s:-s])
+        vy[s:-s] *= (np.abs(z[2 * s:] - z[:-2 * s]) < lim[s:-s])
+
+    def tangent(a: np.ndarray, axis: int, mask: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(a)
+        if axis == 1:
+            cv2.subtract(a[:, 2 * s:], a[:, :-2 * s], dst=out[:, s:-s])
+        else:
+            cv2.subtract(a[2 * s:], a[:-2 * s], dst=out[s:-s])
+        return cv2.boxFilter(cv2.multiply(out, mask), -1, (k, k), normalize=False)
+
+    ax, ay, az = (tangent(a, 1, vx) for a in (x, y, z))
+    bx, by, bz = (tangent(a, 0, vy) for a in (x, y, z))
+    # n = t_v × t_u points towards the camera for x right, y down, z forward
+    nx = by * az - bz * ay
+    ny = bz * ax - bx * az
+    nz = bx * ay - by * ax
+    length = cv2.magnitude(cv2.magnitude(nx, ny), nz)
+    ok = (length > 1e-6) & (valid > 0)
+    inv = np.zeros_like(length)
+    np.divide(1.0, length, out=inv, where=ok)
+    normals = cv2.merge([nx * inv, ny * inv, nz * inv])
+    del h, w
+    return normals
+
+
+def edge_mask(z: np.ndarray, normals: np.ndarray, params: SegmentationParams,
+              jump_mm: np.ndarray) -> np.ndarray:
+    """True where a grid pixel is not inside a smooth surface (equation 1 broken, or no data)."""
+    edges = ~(z > 0)
+    edges |= ~np.any(normals != 0, axis=2)
+    # depth jumps between 4-neighbours: the farther pixel of the pair is the edge
+    dz = z[:, 1:] - z[:, :-1]
+    jump = np.abs(dz) > jump_mm[:, 1:]
+    edges[:, 1:] |= jump & (dz > 0)
+    edges[:, :-1] |= jump & (dz <= 0)
+    dz = z[1:] - z[:-1]
+    jump = np.abs(dz) > jump_mm[1:]
+    edges[1:] |= jump & (dz > 0)
+    edges[:-1] |= jump & (dz <= 0)
+    # normals n = m = patch_px apart: the midpoint breaks when they differ by more than the threshold
+    s = max(1, params.patch_px // params.step)
+    cos_thr = np.float32(np.cos(np.radians(params.angle_threshold_deg)))
+    dot = np.einsum("ijk,ijk->ij", normals[:, 2 * s:], normals[:, :-2 * s])
+    edges[:, s:-s] |= dot < cos_thr
+    dot = np.einsum("ijk,ijk->ij", normals[2 * s:], normals[:-2 * s])
+    edges[s:-s] |= dot < cos_thr
+    return edges
+
+
+def grow_labels(labels: np.ndarray, z: np.ndarray, jump_mm: np.ndarray, iterations: int) -> None:
+    """Grow labels (in place) into unlabelled, measured pixels that continue a neighbour's depth."""
+    h, w = labels.shape
+    pad_lab = np.zeros((h + 2, w + 2), np.int32)
+    pad_lab[1:-1, 1:-1] = labels
+    pad_z = np.zeros((h + 2, w + 2), np.float32)
+    pad_z[1:-1, 1:-1] = z
+    pad_thr = np.zeros((h + 2, w + 2), np.float32)
+    pad_thr[1:-1, 1:-1] = jump_mm
+    flat_lab = pad_lab.ravel()
+    flat_z = pad_z.ravel()
+    flat_thr = pad_thr.ravel()
+    todo = np.flatnonzero((flat_lab == 0) & (flat_z > 0))
+    offsets = (1, -1, w + 2, -(w + 2))
+    for _ in range(iterations):
+        if todo.size == 0:
+            break
+        new_lab = np.zeros(todo.size, np.int32)
+        zt = flat_z[todo]
+        thr = flat_thr[todo]
+        for off in offsets:
+            nb = todo + off
+            lab = flat_lab[nb]
+            ok = (new_lab == 0) & (lab > 0) & (np.abs(flat_z[nb] - zt) < thr)
+            new_lab[ok] = lab[ok]
+        got = new_lab > 0
+        if not got.any():
+            break
+        flat_lab[todo[got]] = new_lab[got]
+        todo = todo[~got]
+    labels[...] = pad_lab[1:-1, 1:-1]
+
+
+def _sym_eigh(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    vals, vecs = np.linalg.eigh(cov)           # ascending
+    return vals[:, ::-1], vecs[:, :, ::-1]      # descending: major, middle, minor
+
+
+def extract_surfaces(depth_mm: np.ndarray, intr: Intrinsics, params: SegmentationParams | None = None,
+                     rays: RayGrid | None = None, stamp_ns: int = 0, frame_id: str = "") -> FrameSurfaces:
+    """Region growing + per-surface ellipsoid fit on one depth image (mm, 0/NaN = no data)."""
+    import time
+
+    params = params or SegmentationParams()
+    t0 = time.perf_counter()
+    if rays is None or rays.intrinsics != intr or rays.step != params.step:
+        rays = RayGrid(intr, params.step)
+    z = grid_depth(depth_mm, params.step)
+    if z.shape != rays.shape:
+        raise ValueError(f"depth image {depth_mm.shape[1]}x{depth_mm.shape[0]} does not match the "
+                         f"intrinsics {intr.width}x{intr.height}")
+    x, y, _ = points_from_depth(z, rays)
+    jump = params.depth_threshold_mm(z).astype(np.float32)
+    normals = compute_normals(x, y, z, params, jump)
+    t1 = time.perf_counter()
+    edges = edge_mask(z, normals, params, jump)
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats((~edges).view(np.uint8), connectivity=4,
+                                                               ltype=cv2.CV_32S)
+    min_px = max(8, params.min_region_px // (params.step * params.step))
+    keep = stats[:, cv2.CC_STAT_AREA] >= min_px
+    keep[0] = False
+    remap = np.zeros(n_lab, np.int32)
+    remap[keep] = np.arange(1, int(keep.sum()) + 1)
+    labels = remap[labels]
+    grow_labels(labels, z, jump, params.grow_iterations)
+    t2 = time.perf_counter()
+    surfaces = describe_surfaces(labels, x, y, z, normals, params)
+    t3 = time.perf_counter()
+    out = FrameSurfaces(stamp_ns, frame_id, surfaces, labels.astype(np.uint16), params.step, intr)
+    out.timings_ms = {"normals": (t1 - t0) * 1e3, "segmentation": (t2 - t1) * 1e3,
+                      "surfaces": (t3 - t2) * 1e3}
+    return out
+
+
+def _group(labels_of: np.ndarray, n_lab: int) -> tuple[np.ndarray, np.ndarray]:
+    """Order of ``labels_of`` grouping equal labels, and each label's start in that order."""
+    order = np.argsort(labels_of.astype(np.uint16), kind="stable")
+    return order, np.searchsorted(labels_of[order], np.arange(n_lab + 1))
+
+
+def describe_surfaces(labels: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, normals: np.ndarray,
+                      params: SegmentationParams) -> list[Surface]:
+    """Ellipsoid fit, mean normal, contour and point sample of every label > 0 (vectorised over labels)."""
+    n_lab = int(labels.max()) + 1 if labels.size else 1
+    if n_lab <= 1:
+        return []
+    h, w = labels.shape
+    flat = labels.ravel()
+    px = x.ravel().astype(np.float64)
+    py = y.ravel().astype(np.float64)
+    pz = z.ravel().astype(np.float64)
+    count = np.bincount(flat, minlength=n_lab).astype(np.float64)
+    cnt = np.maximum(count, 1.0)
+    sums = [np.bincount(flat, a, n_lab) / cnt for a in (px, py, pz)]
+    mean = np.stack(sums, axis=1)
+    # second moments about a per-frame reference point keep the float64 cancellation harmless
+    ref = mean[1:][count[1:] > 0].mean(axis=0) if np.any(count[1:] > 0) else np.zeros(3)
+    qx, qy, qz = px - ref[0], py - ref[1], pz - ref[2]
+    cov = np.empty((n_lab, 3, 3))
+    mc = mean - ref
+    for i, j, a, b in ((0, 0, qx, qx), (0, 1, qx, qy), (0, 2, qx, qz), (1, 1, qy, qy), (1, 2, qy, qz),
+                       (2, 2, qz, qz)):
+        c = np.bincount(flat, a * b, n_lab) / cnt - mc[:, i] * mc[:, j]
+        cov[:, i, j] = c
+        cov[:, j, i] = c
+    nflat = normals.reshape(-1, 3)
+    mean_n = np.stack([np.bincount(flat, nflat[:, k], n_lab) for k in range(3)], axis=1)
+    vals, vecs = _sym_eigh(cov[1:])
+    vals = np.maximum(vals, 0.0)
+
+    # contour: labelled pixels with a 4-neighbour of another label
+    boundary = np.zeros(labels.shape, bool)
+    ne = labels[:, 1:] != labels[:, :-1]
+    boundary[:, 1:] |= ne
+    boundary[:, :-1] |= ne
+    ne = labels[1:] != labels[:-1]
+    boundary[1:] |= ne
+    boundary[:-1] |= ne
+    bsel = np.flatnonzero(boundary.ravel() & (flat > 0))
+    border, bstarts = _group(flat[bsel], n_lab)
+    # a fixed sparse lattice of pixels supplies the point samples (no sort of every pixel)
+    lattice = _sample_lattice(h, w)
+    lsel = lattice[flat[lattice] > 0]
+    sorder, sstarts = _group(flat[lsel], n_lab)
+    cols = np.arange(w) * params.step
+    rows = np.arange(h) * params.step
+    xs_any = np.zeros((n_lab, w), bool)
+    ys_any = np.zeros((n_lab, h), bool)
+    xs_any[labels, np.broadcast_to(np.arange(w)[None, :], labels.shape)] = True
+    ys_any[labels, np.broadcast_to(np.arange(h)[:, None], labels.shape)] = True
+
+    surfaces: list[Surface] = []
+    for k in range(1, n_lab):
+        if count[k] < 3:
+            continue
+        axes = vecs[k - 1].copy()
+        mn = mean_n[k]
+        if np.dot(axes[:, 2], mn) < 0:
+            axes[:, 2] = -axes[:, 2]
+        axes[:, 1] = np.cross(axes[:, 2], axes[:, 0])
+        sig = np.sqrt(vals[k - 1])
+        sidx = lsel[sorder[sstarts[k]:sstarts[k + 1]]]
+        if sidx.size > params.samples_per_surface:
+            sidx = sidx[:: int(np.ceil(sidx.size / params.samples_per_surface))]
+        bidx = bsel[border[bstarts[k]:bstarts[k + 1]]]
+        if bidx.size > params.contour_points:
+            bidx = bidx[:: int(np.ceil(bidx.size / params.contour_points))]
+        norm_len = float(np.linalg.norm(mn))
+        xi = np.flatnonzero(xs_any[k])
+        yi = np.flatnonzero(ys_any[k])
+        surfaces.append(Surface(
+            label=k, n_px=int(count[k]), centre_mm=mean[k].copy(), axes=axes, sigmas_mm=sig,
+            area_mm2=float(np.pi * 4.0 * sig[0] * sig[1]),
+            normal=mn / norm_len if norm_len > 0 else axes[:, 2].copy(),
+            contour_mm=np.stack([px[bidx], py[bidx], pz[bidx]], axis=1),
+            sample_mm=np.stack([px[sidx], py[sidx], pz[sidx]], axis=1),
+            sample_normals=nflat[sidx].astype(np.float64),
+            bbox_px=(int(cols[xi[0]]), int(rows[yi[0]]), int(cols[xi[-1]]), int(rows[yi[-1]])),
+        ))
+    return surfaces
+
+
+_LATTICES: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _sample_lattice(h: int, w: int, every: int = 7) -> np.ndarray:
+    """Flat indices of a fixed pseudo-random 1/every subset of an h×w grid (cached)."""
+    key = (h, w)
+    if key not in _LATTICES:
+        rng = np.random.default_rng(12345)
+        _LATTICES[key] = np.sort(rng.choice(h * w, size=(h * w) // every, replace=False))
+    return _LATTICES[key]
