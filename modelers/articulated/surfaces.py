@@ -68,23 +68,26 @@ class SegmentationParams:
     step: int = 2                      # process every step-th pixel
     patch_px: int = 4                  # n = m = 4: triangle patch size in image pixels
     smooth_px: int = 4                 # normals smoothed over neighbours within ±4 image pixels
-    depth_noise_mm: float = 5.0        # σ of the depth noise at 1 m (grows as z²: Kinect-like)
+    depth_noise_mm: float = 5.0        # σ of the depth noise (at least; 1.5 mm·z² beyond 1.8 m)
     angle_threshold_deg: float = 20.0  # normals n = m = 4 px apart differing more than this break
     min_region_px: int = 600           # smallest surface, in image pixels (divided by step²)
     grow_iterations: int = 6           # grid steps the regions grow back over the edge band
     samples_per_surface: int = 256     # points (+ normals) kept per surface for modelling
     contour_points: int = 240          # contour points kept per surface
 
-    def depth_threshold_mm(self, z_mm: np.ndarray) -> np.ndarray:
-        """Largest depth step between neighbouring grid pixels of one surface at depth ``z_mm``.
-
-        Noise term (4√2 σ(z), σ = depth_noise_mm · max(1, (z/1 m)²)) plus the step of a surface seen at
-        60° incidence over one grid spacing.
-        """
+    def depth_noise_at(self, z_mm: np.ndarray) -> np.ndarray:
+        """σ of the depth at ``z_mm``: depth_noise_mm, growing as 1.5 mm·z² (Kinect-like) beyond."""
         z_m = z_mm * 1e-3
-        sigma = self.depth_noise_mm * np.maximum(1.0, z_m * z_m)
-        slope = self.step * z_mm / DEFAULT_FOCAL_640 * 1.7320508
-        return 5.657 * sigma + slope
+        return np.maximum(self.depth_noise_mm, 1.5 * z_m * z_m)
+
+    def slope_mm(self, z_mm: np.ndarray) -> np.ndarray:
+        """Depth step of a surface seen at 60° incidence over one grid spacing."""
+        return self.step * z_mm / DEFAULT_FOCAL_640 * 1.7320508
+
+    def depth_threshold_mm(self, z_mm: np.ndarray) -> np.ndarray:
+        """Largest depth step between neighbouring grid pixels of one surface at depth ``z_mm``:
+        4√2 σ(z) of noise plus the 60°-incidence slope."""
+        return 5.657 * self.depth_noise_at(z_mm) + self.slope_mm(z_mm)
 
 
 @dataclass(slots=True, eq=False)
@@ -167,8 +170,8 @@ def compute_normals(x: np.ndarray, y: np.ndarray, z: np.ndarray, params: Segment
     cv2.multiply(valid[:, 2 * s:], valid[:, :-2 * s], dst=vx[:, s:-s])
     cv2.multiply(valid[2 * s:], valid[:-2 * s], dst=vy[s:-s])
     if jump_mm is not None:
-        # a tangent across a depth jump belongs to no surface
-        lim = jump_mm * (2 * s)
+        # a tangent across a depth jump belongs to no surface: allow 2s grid steps of slope + noise
+        lim = jump_mm + (2 * s - 1) * params.slope_mm(z)
         vx[:, s:-s] *= (np.abs(z[:, 2 * s:] - z[:, :-2 * s]) < lim[:, s:-s])
         vy[s:-s] *= (np.abs(z[2 * s:] - z[:-2 * s]) < lim[s:-s])
 
@@ -283,7 +286,7 @@ def extract_surfaces(depth_mm: np.ndarray, intr: Intrinsics, params: Segmentatio
     remap = np.zeros(n_lab, np.int32)
     remap[keep] = np.arange(1, int(keep.sum()) + 1)
     labels = remap[labels]
-    grow_labels(labels, z, jump, params.grow_iterations)
+    grow_labels(labels, z, 0.6 * jump, params.grow_iterations)
     t2 = time.perf_counter()
     surfaces = describe_surfaces(labels, x, y, z, normals, params)
     t3 = time.perf_counter()

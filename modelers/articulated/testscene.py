@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from headrig.modelers.articulated.geometry import project_on, transform_points
 from headrig.modelers.articulated.surfaces import Intrinsics
 
 OBJ_NONE, OBJ_STATIC, OBJ_PART, OBJ_ARM = 0, 1, 2, 3
@@ -103,7 +104,7 @@ def _project_bbox(corners_w: np.ndarray, r_wc: np.ndarray, t_wc: np.ndarray, int
 def _hit_box(o: np.ndarray, d: np.ndarray, b: _Box) -> tuple[np.ndarray, np.ndarray]:
     """Ray-cast one box (axis-aligned in its own frame): hit distance (inf = miss) and |cos incidence|."""
     ol = b.rot.T @ (o - b.trans)
-    dl = d @ b.rot                         # rows: R^T d
+    dl = transform_points(d, b.rot.T)      # rows: R^T d
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / dl
         t1 = (b.lo - ol) * inv
@@ -125,16 +126,17 @@ def _hit_cylinder(o: np.ndarray, d: np.ndarray, p0: np.ndarray, p1: np.ndarray, 
     length = float(np.linalg.norm(axis))
     a = axis / length
     oc = o - p0
-    dp = d - np.outer(d @ a, a)
+    da = project_on(d, a)
+    dp = d - np.outer(da, a)
     op = oc - (oc @ a) * a
     qa = np.einsum("ij,ij->i", dp, dp)
-    qb = 2.0 * (dp @ op)
+    qb = 2.0 * project_on(dp, op)
     qc = float(op @ op) - radius * radius
     disc = qb * qb - 4 * qa * qc
     ok = disc > 0
     t = np.full(len(d), np.inf)
     t[ok] = (-qb[ok] - np.sqrt(disc[ok])) / (2 * qa[ok])
-    s = (oc @ a) + t * (d @ a)
+    s = (oc @ a) + t * da
     hit = ok & (t > 1.0) & (s >= 0) & (s <= length) & (t < depth)
     if hit.any():
         pts = o + t[hit, None] * d[hit]
@@ -149,7 +151,7 @@ def _hit_sphere(o: np.ndarray, d: np.ndarray, c: np.ndarray, radius: float, obj:
                 ids: np.ndarray, cos_inc: np.ndarray) -> None:
     oc = o - c
     qa = np.einsum("ij,ij->i", d, d)
-    qb = 2.0 * (d @ oc)
+    qb = 2.0 * project_on(d, oc)
     qc = float(oc @ oc) - radius * radius
     disc = qb * qb - 4 * qa * qc
     ok = disc > 0
@@ -249,7 +251,7 @@ class _Scene:
         if self._rays_key != key:
             u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
             d_cam = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
-            self._rays = d_cam.reshape(-1, 3) @ r_wc.T
+            self._rays = transform_points(d_cam.reshape(-1, 3), r_wc)
             self._rays_norm = np.linalg.norm(self._rays, axis=1)
             self._rays_key = key
         d = self._rays

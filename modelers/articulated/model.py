@@ -1,0 +1,802 @@
+"""From tracked surfaces to the articulated model (paper section IV, V-D, V-E).
+
+1. reference surface: the track that is observed long enough, large enough, moves, and is planar
+   (equation 2: C_time, C_area, C_motion; the largest total observed area wins);
+2. joint type by model fit on the reference's centres and normals (rigid / prismatic / revolute, BIC);
+3. every other track overlapping it is classed movable / background / other (the operator's arm) by
+   moving it with the rigid transform of the reference's ellipsoid axes between sampled frame pairs
+   and checking where it lands (equations 4–7);
+4. the joint itself: revolute axis (wide-baseline robust fit, or the paper's bisector mode) refined
+   over all movable tracks, or the prismatic direction and travel;
+5. key frames spread over the observed joint range; their movable points brought back to the canonical
+   (first, closed) pose; the NPCA box (equation 8), snapped to the hinge axis for a door; every depth
+   pixel of the key frames inside the box joins the part (and surfaces inside it become movable);
+6. drawers: multi-view ICP of the key-frame clouds (``cKDTree``, ``Rotation.align_vectors``) refines
+   the travel and direction;
+7. a mesh of both sides from 2-D Delaunay triangulations of the key frames' part pixels.
+
+All geometry is in millimetres in the output frame (``world`` when the camera pose is known).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+from scipy.spatial.distance import pdist
+from scipy.spatial.transform import Rotation
+
+from headrig.modelers.articulated.geometry import project_on, transform_points
+from headrig.modelers.articulated.correspondence import MatchParams, TrackingResult, describe, track_surfaces
+from headrig.modelers.articulated.joints import (
+    ModelChoice,
+    estimate_prismatic,
+    estimate_revolute,
+    rotation_about,
+    select_joint_model,
+    signed_angle_about,
+    unit,
+)
+from headrig.modelers.articulated.surfaces import FrameSurfaces, Intrinsics, SegmentationParams, Surface
+
+MOVABLE, BACKGROUND, OTHER = "movable", "background", "other"
+
+
+@dataclass(frozen=True, slots=True)
+class ModelingParams:
+    """Thresholds of the part modelling (mm, mm², degrees, frames)."""
+
+    c_time_frames: int = 6            # reference observed over more than this many frames …
+    c_time_fraction: float = 0.2      # … and this fraction of the sequence
+    c_area_mm2: float = 30_000.0      # mean ellipse area of the reference
+    c_motion_mm: float = 60.0         # largest displacement of its centre
+    c_motion_rel: float = 0.25        # … and this fraction of its size (4σ of the major axis) …
+    c_turn_deg: float = 20.0          # … unless its normal turns more than this
+    max_planarity: float = 0.2        # σ3/σ2 of the reference (an arm is ~0.4)
+    samples: int = 12                 # frame pairs sampled per surface for the classification
+    min_reference_motion_mm: float = 40.0   # a sampled pair must move the reference at least this …
+    min_reference_turn_deg: float = 8.0     # … or turn it this much
+    dist_threshold_mm: float = 40.0   # h_dist: predicted vs observed centre
+    dist_threshold_rel: float = 0.08  #   … plus this fraction of the distance from the reference centre
+    ang_threshold_deg: float = 10.0   # h_ang: predicted vs observed normal
+    w_dist: float = 0.7
+    w_ang: float = 0.3
+    key_frames: int = 10
+    revolute_method: str = "wide"     # "wide" (default) or "bisector" (the paper's)
+    bisector_key_step: int = 5
+    box_margin_mm: float = 20.0
+    box_inside_fraction: float = 0.8  # a surface with this share of its points inside the box is part
+    mesh_key_frames: int = 3
+    mesh_stride_px: int = 4
+    icp_iterations: int = 12
+    icp_points: int = 3000
+
+
+@dataclass(slots=True, eq=False)
+class FrameData:
+    """One processed depth frame with its pose in the output frame (mm)."""
+
+    surfaces: FrameSurfaces
+    depth_mm: np.ndarray            # full-resolution depth (mm, 0 = none), float32 or uint16
+    rotation: np.ndarray            # R_out_cam
+    translation: np.ndarray         # t_out_cam (mm)
+
+    def to_out(self, pts: np.ndarray) -> np.ndarray:
+        return transform_points(pts, self.rotation, self.translation)
+
+
+@dataclass(slots=True)
+class Track:
+    index: int
+    frames: np.ndarray
+    surfaces: list[Surface]
+    centres: np.ndarray             # world, per observation
+    normals: np.ndarray
+    axes: np.ndarray                # n×3×3, sign-consistent along the track
+    areas: np.ndarray
+    f_area: float = 0.0
+    f_motion: float = 0.0
+    planarity: float = 0.0
+    label: str = ""
+    scores: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def at(self, frame: int) -> int:
+        """Observation index at ``frame`` (-1 when not observed)."""
+        i = int(np.searchsorted(self.frames, frame))
+        return i if i < len(self.frames) and self.frames[i] == frame else -1
+
+
+@dataclass(slots=True)
+class Box:
+    centre: np.ndarray
+    axes: np.ndarray                # columns
+    size: np.ndarray                # along the columns
+
+    def local(self, pts: np.ndarray) -> np.ndarray:
+        return transform_points(pts, self.axes.T, -self.axes.T @ self.centre)
+
+    def contains(self, pts: np.ndarray, margin: float | np.ndarray = 0.0) -> np.ndarray:
+        q = np.abs(self.local(pts))
+        return np.all(q <= self.size / 2 + margin, axis=1)
+
+    def corners(self) -> np.ndarray:
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        return self.centre + (signs * self.size / 2) @ self.axes.T
+
+
+@dataclass(slots=True)
+class ArticulatedModel:
+    """Everything the modelling found (the modeler turns it into JSON, mesh, markers and URDF)."""
+
+    ok: bool
+    reason: str = ""
+    joint: str = ""
+    axis_point: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    axis_dir: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    range_value: float = 0.0                  # degrees (revolute) or mm (prismatic)
+    state_min: float = 0.0
+    state_max: float = 0.0
+    box: Box | None = None
+    part_size: np.ndarray = field(default_factory=lambda: np.zeros(3))   # w, t, h
+    movable_tracks: list[int] = field(default_factory=list)
+    tracks: list[Track] = field(default_factory=list)
+    reference: int = -1
+    choice: ModelChoice | None = None
+    tracking: TrackingResult | None = None
+    states: np.ndarray = field(default_factory=lambda: np.zeros(0))   # per frame (nan = unknown)
+    key_frames: list[int] = field(default_factory=list)
+    canonical_frame: int = 0
+    part_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    mesh_vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    mesh_faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), int))
+    fit_rms_mm: float = 0.0
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- tracks
+
+
+def _consistent_axes(axes: np.ndarray) -> np.ndarray:
+    """Flip / swap the in-plane ellipsoid axes along a track so consecutive frames agree."""
+    out = axes.copy()
+    for i in range(1, len(out)):
+        prev = out[i - 1]
+        cur = out[i]
+        n = cur[:, 2]
+        e1 = cur[:, 0]
+        # when the in-plane axes are nearly equal, or swapped, carry the previous major axis over
+        p1 = prev[:, 0] - (prev[:, 0] @ n) * n
+        if np.linalg.norm(p1) > 0.3 and abs(p1 @ e1) < 0.7 * np.linalg.norm(p1):
+            e1 = unit(p1)
+        if e1 @ prev[:, 0] < 0:
+            e1 = -e1
+        out[i] = np.stack([e1, np.cross(n, e1), n], axis=1)
+    return out
+
+
+def build_tracks(frames: list[FrameData], tracking: TrackingResult) -> list[Track]:
+    tracks: list[Track] = []
+    for k in range(tracking.n_tracks):
+        fs = tracking.frames_of(k)
+        surfs = [frames[f].surfaces.surfaces[tracking.matrix[k, f]] for f in fs]
+        rot = [frames[f].rotation for f in fs]
+        centres = np.array([frames[f].to_out(s.centre_mm[None])[0] for f, s in zip(fs, surfs)])
+        axes = _consistent_axes(np.array([r @ s.axes for r, s in zip(rot, surfs)]))
+        # the ellipsoid's minor axis: the plane normal, unbiased at oblique views (the mean of the pixel
+        # normals tilts towards the camera by a few degrees there)
+        normals = axes[:, :, 2].copy()
+        areas = np.array([s.area_mm2 for s in surfs])
+        span = int(fs[-1] - fs[0] + 1)
+        sub = centres if len(centres) <= 300 else centres[np.linspace(0, len(centres) - 1, 300).astype(int)]
+        motion = float(pdist(sub).max()) if len(sub) > 1 else 0.0
+        tracks.append(Track(k, fs, surfs, centres, normals, axes, areas, float(areas.sum() / span), motion,
+                            float(np.median([s.planarity for s in surfs]))))
+    return tracks
+
+
+def select_reference(tracks: list[Track], n_frames: int, p: ModelingParams) -> int:
+    """The paper's reference surface (equation 2); -1 when no track qualifies."""
+    need = max(p.c_time_frames, int(p.c_time_fraction * n_frames))
+    best, best_score = -1, 0.0
+    for t in tracks:
+        if len(t.frames) <= need or t.f_area <= p.c_area_mm2 or t.f_motion <= p.c_motion_mm:
+            continue
+        if t.planarity > p.max_planarity:
+            continue
+        # a static surface's centre also moves when something occludes part of it: a moving
+        # reference must move by a good part of its own size, or turn
+        size = 4.0 * float(np.median([s.sigmas_mm[0] for s in t.surfaces]))
+        turn = float(np.degrees(np.arccos(np.clip(np.min(t.normals @ t.normals[0]), -1, 1))))
+        if t.f_motion <= p.c_motion_rel * size and turn < p.c_turn_deg:
+            continue
+        score = float(t.areas.sum())
+        if score > best_score:
+            best, best_score = t.index, score
+    return best
+
+
+def rect_centres(track: Track, frames: list[FrameData]) -> np.ndarray:
+    """Centre of each observation's minimum-area rectangle on its plane (contour points, world).
+
+    Insensitive to holes (an arm across the surface) that move the mean of the points.
+    """
+    out = np.empty((len(track.frames), 3))
+    for i, (f, s) in enumerate(zip(track.frames, track.surfaces)):
+        pts = frames[f].to_out(s.contour_mm)
+        ax = track.axes[i]
+        c = track.centres[i]
+        q = (pts - c) @ ax[:, :2]
+        if len(q) >= 5:
+            (cx, cy), _, _ = cv2.minAreaRect(q.astype(np.float32))
+            out[i] = c + cx * ax[:, 0] + cy * ax[:, 1]
+        else:
+            out[i] = c
+    return out
+
+
+# --------------------------------------------------------------------------- classification
+
+
+def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.random.Generator) -> None:
+    """Label each track movable / background / other against the reference (in place)."""
+    ref.label = MOVABLE
+    for t in tracks:
+        if t.index == ref.index:
+            continue
+        common = np.intersect1d(t.frames, ref.frames)
+        if len(common) < 3:
+            continue
+        pairs: list[tuple[int, int]] = []
+        # sample pairs (t, td) far apart in time so that the reference moved between them
+        for _ in range(6 * p.samples):
+            a, b = sorted(rng.choice(common, 2, replace=False))
+            ia, ib = ref.at(a), ref.at(b)
+            move = np.linalg.norm(ref.centres[ib] - ref.centres[ia])
+            turn = np.degrees(np.arccos(np.clip(ref.normals[ia] @ ref.normals[ib], -1, 1)))
+            if move >= p.min_reference_motion_mm or turn >= p.min_reference_turn_deg:
+                pairs.append((ia, ib))
+            if len(pairs) >= p.samples:
+                break
+        if len(pairs) < 2:
+            continue
+        cm = cb = co = 0.0
+        for ia, ib in pairs:
+            fa, fb = ref.frames[ia], ref.frames[ib]
+            ja, jb = t.at(fa), t.at(fb)
+            rot = ref.axes[ib] @ ref.axes[ia].T
+            pred_c = rot @ (t.centres[ja] - ref.centres[ia]) + ref.centres[ib]
+            pred_n = rot @ t.normals[ja]
+            reach = np.linalg.norm(t.centres[jb] - ref.centres[ib])
+            thr = p.dist_threshold_mm + p.dist_threshold_rel * reach
+            cos_thr = np.cos(np.radians(p.ang_threshold_deg))
+            dm = float(np.linalg.norm(pred_c - t.centres[jb]) < thr)
+            am = float(pred_n @ t.normals[jb] >= cos_thr)
+            db = float(np.linalg.norm(t.centres[ja] - t.centres[jb]) < thr)
+            ab = float(t.normals[ja] @ t.normals[jb] >= cos_thr)
+            gm = p.w_dist * dm + p.w_ang * am
+            gb = p.w_dist * db + p.w_ang * ab
+            cm += gm
+            cb += gb
+            co += 1.0 - max(gm, gb)
+        t.scores = (cm, cb, co)
+        t.label = (MOVABLE, BACKGROUND, OTHER)[int(np.argmax([cm, cb, co]))]
+
+
+# --------------------------------------------------------------------------- joint
+
+
+def _fit_revolute_tracks(tracks: list[Track], u0: np.ndarray, a0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Refine the hinge axis over several movable tracks (shared axis, per-track circle / envelope)."""
+    from scipy.optimize import least_squares
+
+    from headrig.modelers.articulated.joints import orthonormal_basis
+
+    e1, e2 = orthonormal_basis(u0)
+    data = [(t.centres, t.normals) for t in tracks]
+
+    def unpack(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return unit(u0 + q[0] * e1 + q[1] * e2), a0 + q[2] * e1 + q[3] * e2
+
+    def residuals(q: np.ndarray) -> np.ndarray:
+        u, a = unpack(q)
+        out = []
+        for i, (x, n) in enumerate(data):
+            r, rho, h, kappa = q[4 + 4 * i: 8 + 4 * i]
+            rel = x - a
+            ax = rel @ u
+            out.append(np.linalg.norm(rel - np.outer(ax, u), axis=1) - r)
+            out.append(ax - h)
+            out.append(2.0 * (np.einsum("ij,ij->i", n, rel) - rho))
+            out.append((n @ u - kappa) * max(abs(r), 50.0))
+        return np.concatenate(out)
+
+    q0 = [0.0, 0.0, 0.0, 0.0]
+    for x, n in data:
+        rel = x - a0
+        ax = rel @ u0
+        q0 += [float(np.median(np.linalg.norm(rel - np.outer(ax, u0), axis=1))), float(np.median(
+            np.einsum("ij,ij->i", n, rel))), float(np.median(ax)), float(np.median(n @ u0))]
+    sol = least_squares(residuals, np.array(q0), loss="soft_l1", f_scale=3.0, max_nfev=200)
+    return unpack(sol.x)
+
+
+def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u: np.ndarray,
+                  a: np.ndarray, ref_plane_states: np.ndarray | None) -> np.ndarray:
+    """Joint state per frame (rad or mm; nan = unknown), from the reference and the other movable tracks."""
+    states = np.full(n_frames, np.nan)
+
+    def raw(t: Track) -> np.ndarray:
+        if joint == "revolute":
+            return signed_angle_about(u, t.normals[0], t.normals)
+        return (t.centres - t.centres[0]) @ u
+
+    ref_raw = ref_plane_states if ref_plane_states is not None else raw(ref)
+    states[ref.frames] = ref_raw
+    for t in tracks:
+        if t.label != MOVABLE or t.index == ref.index:
+            continue
+        if joint == "revolute" and np.degrees(np.arccos(min(1.0, abs(float(np.mean(t.normals, 0) @ u))
+                                                       / max(np.linalg.norm(np.mean(t.normals, 0)), 1e-9)))) < 30:
+            continue    # a normal nearly along the axis does not show the rotation
+        r = raw(t)
+        common = np.intersect1d(t.frames, ref.frames)
+        if len(common) < 2:
+            continue
+        off = np.median([states[f] - r[t.at(f)] for f in common])
+        missing = [i for i, f in enumerate(t.frames) if np.isnan(states[f])]
+        for i in missing:
+            states[t.frames[i]] = r[i] + off
+    return states
+
+
+# --------------------------------------------------------------------------- box, inliers, mesh
+
+
+def _part_transform(joint: str, u: np.ndarray, a: np.ndarray, ds: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) moving canonical part points to a frame whose state differs by ``ds`` (rad or mm)."""
+    if joint == "revolute":
+        rot = rotation_about(u, ds)
+        return rot, a - rot @ a
+    return np.eye(3), u * ds
+
+
+def _grid_points(fd: FrameData) -> tuple[np.ndarray, np.ndarray]:
+    """World points of every measured grid pixel of a frame, and their flat grid indices."""
+    fs = fd.surfaces
+    intr = fs.intrinsics
+    step = fs.step
+    z = np.asarray(fd.depth_mm[::step, ::step], np.float32)
+    h, w = z.shape
+    idx = np.flatnonzero((z > 0).ravel() & np.isfinite(z).ravel())
+    zz = z.ravel()[idx].astype(np.float64)
+    u = (idx % w) * step
+    v = (idx // w) * step
+    pts = np.stack([(u - intr.cx) / intr.fx * zz, (v - intr.cy) / intr.fy * zz, zz], axis=1)
+    return fd.to_out(pts), idx
+
+
+def _robust_extent(q: np.ndarray, pct: float = 0.5) -> tuple[float, float]:
+    """Ends of a 1-D point distribution: outer percentiles, stretched back to the full extent."""
+    lo, hi = np.percentile(q, [pct, 100 - pct])
+    pad = (hi - lo) * (pct / 100) / (1 - 2 * pct / 100)
+    return float(lo - pad), float(hi + pad)
+
+
+def npca_box(points: np.ndarray, normals: np.ndarray, weights: np.ndarray, joint: str,
+             u: np.ndarray) -> Box:
+    """Box aligned with the normal principal components (equation 8); for a door, one axis is the hinge."""
+    c = (normals * weights[:, None]).T @ normals
+    vecs = np.linalg.eigh(c)[1][:, ::-1]
+    if joint == "revolute":
+        front = vecs[:, 0] - (vecs[:, 0] @ u) * u
+        if np.linalg.norm(front) < 0.5:
+            front = vecs[:, 1] - (vecs[:, 1] @ u) * u
+        front = unit(front)
+        axes = np.stack([np.cross(front, u), front, u], axis=1)
+    else:
+        axes = vecs.copy()
+        if np.linalg.det(axes) < 0:
+            axes[:, 2] = -axes[:, 2]
+    q = transform_points(points, axes.T)
+    lo_hi = np.array([_robust_extent(q[:, k]) for k in range(3)])
+    centre_l = lo_hi.mean(axis=1)
+    size = lo_hi[:, 1] - lo_hi[:, 0]
+    return Box(axes @ centre_l, axes, size)
+
+
+def _refit_box(box: Box, points: np.ndarray) -> Box:
+    q = transform_points(points, box.axes.T)
+    lo_hi = np.array([_robust_extent(q[:, k]) for k in range(3)])
+    return Box(box.axes @ lo_hi.mean(axis=1), box.axes, lo_hi[:, 1] - lo_hi[:, 0])
+
+
+def _full_res_points(fd: FrameData, box_out: Box, margin: float | np.ndarray,
+                     excluded: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Full-resolution world points (and pixel (u, v)) of a frame inside a box.
+
+    ``excluded``: grid label → True for the labels whose pixels are not part of the part.
+    """
+    intr = fd.surfaces.intrinsics
+    corners = (box_out.corners() - fd.translation) @ fd.rotation     # camera frame
+    if np.any(corners[:, 2] <= 1):
+        x0, y0, x1, y1 = 0, 0, intr.width, intr.height
+    else:
+        u = intr.fx * corners[:, 0] / corners[:, 2] + intr.cx
+        v = intr.fy * corners[:, 1] / corners[:, 2] + intr.cy
+        pad = 6
+        x0, x1 = int(max(0, u.min() - pad)), int(min(intr.width, u.max() + pad + 1))
+        y0, y1 = int(max(0, v.min() - pad)), int(min(intr.height, v.max() + pad + 1))
+        if x0 >= x1 or y0 >= y1:
+            return np.zeros((0, 3)), np.zeros((0, 2), int)
+    z = np.asarray(fd.depth_mm[y0:y1, x0:x1], np.float64)
+    ok = (z > 0) & np.isfinite(z)
+    if excluded is not None:
+        # the grid label nearest to each pixel: drop the background's and the arm's pixels
+        step = fd.surfaces.step
+        lab = fd.surfaces.labels
+        gy = np.minimum((np.arange(y0, y1) + step // 2) // step, lab.shape[0] - 1)
+        gx = np.minimum((np.arange(x0, x1) + step // 2) // step, lab.shape[1] - 1)
+        ok &= ~excluded[lab[np.ix_(gy, gx)]]
+    vv, uu = np.nonzero(ok)
+    zz = z[vv, uu]
+    uu = uu + x0
+    vv = vv + y0
+    pts = np.stack([(uu - intr.cx) / intr.fx * zz, (vv - intr.cy) / intr.fy * zz, zz], axis=1)
+    out = fd.to_out(pts)
+    inside = box_out.contains(out, margin)
+    return out[inside], np.stack([uu[inside], vv[inside]], axis=1)
+
+
+def _icp(source: np.ndarray, target_tree: cKDTree, target: np.ndarray, iterations: int,
+         max_dist: float) -> tuple[np.ndarray, np.ndarray]:
+    """Trimmed point-to-point ICP (KD-tree correspondences, ``Rotation.align_vectors``): (R, t) source→target."""
+    rot = np.eye(3)
+    trans = np.zeros(3)
+    cur = source
+    for it in range(iterations):
+        dist, j = target_tree.query(cur, distance_upper_bound=max_dist)
+        ok = np.isfinite(dist)
+        if ok.sum() < 20:
+            break
+        keep = ok & (dist <= np.percentile(dist[ok], 80))
+        src = cur[keep]
+        dst = target[j[keep]]
+        cs, cd = src.mean(0), dst.mean(0)
+        r_step, _ = Rotation.align_vectors(dst - cd, src - cs)
+        m = r_step.as_matrix()
+        t_step = cd - m @ cs
+        cur = transform_points(cur, m, t_step)
+        rot = m @ rot
+        trans = m @ trans + t_step
+        if np.linalg.norm(t_step) < 0.05 and r_step.magnitude() < 1e-4:
+            break
+        max_dist = max(10.0, max_dist * 0.8) if it > 2 else max_dist
+    return rot, trans
+
+
+def _mesh_key_frame(fd: FrameData, pts_canon: np.ndarray, uv: np.ndarray, stride: int
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """2-D Delaunay of the part's pixels (every ``stride``-th), long triangles across jumps dropped."""
+    if len(uv) < 10:
+        return np.zeros((0, 3)), np.zeros((0, 3), int)
+    sel = ((uv[:, 0] % stride) == 0) & ((uv[:, 1] % stride) == 0)
+    uv_s = uv[sel]
+    p_s = pts_canon[sel]
+    if len(uv_s) < 4:
+        return np.zeros((0, 3)), np.zeros((0, 3), int)
+    tri = Delaunay(uv_s.astype(np.float64)).simplices
+    z = np.linalg.norm(p_s - fd.translation, axis=1)
+    spacing = stride * z / fd.surfaces.intrinsics.fx
+    a, b, c = p_s[tri[:, 0]], p_s[tri[:, 1]], p_s[tri[:, 2]]
+    longest = np.max(np.stack([np.linalg.norm(a - b, axis=1), np.linalg.norm(b - c, axis=1),
+                               np.linalg.norm(c - a, axis=1)]), axis=0)
+    pix = np.max(np.stack([np.abs(uv_s[tri[:, 0]] - uv_s[tri[:, 1]]).max(1),
+                           np.abs(uv_s[tri[:, 1]] - uv_s[tri[:, 2]]).max(1),
+                           np.abs(uv_s[tri[:, 2]] - uv_s[tri[:, 0]]).max(1)]), axis=0)
+    limit = 3.5 * spacing[tri].max(axis=1) + 10.0
+    keep = (longest < limit) & (pix <= 2 * stride)
+    return p_s, tri[keep]
+
+
+# --------------------------------------------------------------------------- the whole modelling
+
+
+def track_frames(frames: list[FrameData], match: MatchParams) -> TrackingResult:
+    """Descriptors + frame-to-frame assignment in the output frame."""
+    centres, normals = [], []
+    for fd in frames:
+        describe(fd.surfaces.surfaces, match)
+        s = fd.surfaces.surfaces
+        if s:
+            centres.append(fd.to_out(np.array([x.centre_mm for x in s])))
+            normals.append(np.array([x.normal for x in s]) @ fd.rotation.T)
+        else:
+            centres.append(np.zeros((0, 3)))
+            normals.append(np.zeros((0, 3)))
+    return track_surfaces([fd.surfaces.surfaces for fd in frames], match, centres, normals)
+
+
+def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingParams, up: np.ndarray,
+               seed: int = 0) -> ArticulatedModel:
+    """Reference → joint → classes → box → inliers → mesh, from tracked frames."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    n_frames = len(frames)
+    tracks = build_tracks(frames, tracking)
+    ref_i = select_reference(tracks, n_frames, p)
+    if ref_i < 0:
+        return ArticulatedModel(False, f"no surface was seen moving for long enough: {len(tracks)} surface "
+                                f"tracks over {n_frames} frames, none larger than {p.c_area_mm2:.0f} mm², "
+                                f"moving more than {p.c_motion_mm:.0f} mm over more than "
+                                f"{max(p.c_time_frames, int(p.c_time_fraction * n_frames))} frames",
+                                tracks=tracks, tracking=tracking)
+    ref = tracks[ref_i]
+    centres = rect_centres(ref, frames)
+    choice = select_joint_model(centres, ref.normals[:, None, :], path_spacing_mm=0.0)
+    model = ArticulatedModel(True, tracks=tracks, reference=ref_i, choice=choice, tracking=tracking)
+    if choice.joint == "rigid":
+        model.ok = False
+        model.reason = "the moving surface did not move as a revolute or prismatic joint (rigid fits best)"
+        return model
+    joint = choice.joint
+    model.joint = joint
+    classify_tracks(tracks, ref, p, rng)
+    t1 = time.perf_counter()
+
+    # --- joint
+    plane_states = None
+    if joint == "revolute":
+        fit = estimate_revolute(centres, ref.normals, p.revolute_method, p.bisector_key_step)
+        u, a = fit.axis_dir, fit.axis_point
+        model.fit_rms_mm = fit.rms_mm
+        helpers = [t for t in tracks if t.label == MOVABLE and t.index != ref.index and len(t.frames) >= 5
+                   and np.degrees(np.ptp(signed_angle_about(u, t.normals[0], t.normals))) >= 10]
+        if p.revolute_method == "wide" and helpers:
+            u2, a2 = _fit_revolute_tracks([ref, *helpers], u, a)
+            if u2 @ u < 0:
+                u2 = -u2
+            u, a = u2, a2
+    else:
+        mean_n = unit(ref.normals.mean(0))
+        offsets = np.einsum("ij,j->i", ref.centres, mean_n)
+        pfit = estimate_prismatic(centres, mean_n, offsets)
+        u, a = pfit.direction, pfit.point
+        plane_states = pfit.states_mm
+        model.fit_rms_mm = pfit.rms_mm
+    states = _track_states(tracks, ref, n_frames, joint, u, a, plane_states)
+    known = np.flatnonzero(np.isfinite(states))
+    # canonical pose: the most closed observed state
+    tb = int(known[np.argmin(states[known])])
+    rel_states = states - states[tb]
+    t2 = time.perf_counter()
+
+    # --- key frames over the observed range
+    targets = np.linspace(0.0, np.nanmax(rel_states), p.key_frames)
+    key = sorted({int(known[np.argmin(np.abs(rel_states[known] - s))]) for s in targets})
+    movable_ids = {t.index for t in tracks if t.label == MOVABLE}
+
+    def labels_in(frame: int, ids: set[int]) -> np.ndarray:
+        col = tracking.matrix[:, frame]
+        out = np.zeros(len(frames[frame].surfaces.surfaces) + 1, bool)
+        for tid in ids:
+            if col[tid] >= 0:
+                out[frames[frame].surfaces.surfaces[col[tid]].label] = True
+        return out
+
+    pts_all, nrm_all, w_all = [], [], []
+    for f in key:
+        fd = frames[f]
+        rot, tr = _part_transform(joint, u, a, rel_states[f])
+        inv_rot = rot.T
+        pts, idx = _grid_points(fd)
+        lab = fd.surfaces.labels.ravel()[idx]
+        table = _label_table(fd, labels_in(f, movable_ids))
+        sel = table[lab]
+        pts_all.append(transform_points(pts[sel], rot.T, -rot.T @ tr))        # back to the canonical pose
+        for tid in movable_ids:
+            j = tracking.matrix[tid, f]
+            if j >= 0:
+                s = fd.surfaces.surfaces[j]
+                nrm_all.append(s.sample_normals @ fd.rotation.T @ inv_rot.T)
+                w_all.append(np.full(len(s.sample_normals), s.n_px / max(len(s.sample_normals), 1)))
+    part_pts = np.concatenate(pts_all) if pts_all else np.zeros((0, 3))
+    if len(part_pts) < 50 or not nrm_all:
+        model.ok = False
+        model.reason = "the movable surfaces left too few points in the key frames to build the part box"
+        return model
+    box = npca_box(part_pts, np.concatenate(nrm_all), np.concatenate(w_all), joint, u)
+
+    # --- surfaces mostly inside the box are part of it too (IV-C)
+    margin = p.box_margin_mm + 0.03 * box.size
+    for f in key:
+        fd = frames[f]
+        rot, tr = _part_transform(joint, u, a, rel_states[f])
+        pts, idx = _grid_points(fd)
+        lab = fd.surfaces.labels.ravel()[idx]
+        inside = box.contains(transform_points(pts, rot.T, -rot.T @ tr), margin)
+        col = tracking.matrix[:, f]
+        for tid in np.flatnonzero(col >= 0):
+            if tid in movable_ids or tracks[tid].label in (OTHER, BACKGROUND):
+                continue
+            mask = lab == fd.surfaces.surfaces[col[tid]].label
+            if mask.sum() >= 10 and inside[mask].mean() >= p.box_inside_fraction:
+                tracks[tid].label = MOVABLE
+                movable_ids.add(int(tid))
+    # untracked surfaces of a key frame (seen too briefly to be tracked) inside the box count too
+    part_labels: dict[int, np.ndarray] = {}
+    for f in key:
+        fd = frames[f]
+        rot, tr = _part_transform(joint, u, a, rel_states[f])
+        pts, idx = _grid_points(fd)
+        lab = fd.surfaces.labels.ravel()[idx]
+        inside = box.contains(transform_points(pts, rot.T, -rot.T @ tr), margin)
+        wanted = labels_in(f, movable_ids)
+        tracked = labels_in(f, set(range(len(tracks))))
+        n_lab = len(wanted)
+        cnt_in = np.bincount(lab[inside], minlength=n_lab)[:n_lab]
+        cnt = np.maximum(np.bincount(lab, minlength=n_lab)[:n_lab], 1)
+        wanted |= (~tracked) & (cnt_in / cnt >= p.box_inside_fraction) & (cnt_in >= 10)
+        wanted[0] = False
+        part_labels[f] = wanted
+    # --- drawers: multi-view ICP of the key-frame clouds refines the travel
+    if joint == "prismatic" and len(key) >= 3:
+        u, rel_states = _refine_prismatic(frames, key, box, u, rel_states, tb, p, margin, part_labels)
+
+    # --- full-resolution extents from the key frames
+    fine = []
+    full_pix: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for f in key:
+        fd = frames[f]
+        rot, tr = _part_transform(joint, u, a, rel_states[f])
+        box_f = Box(rot @ box.centre + tr, rot @ box.axes, box.size)
+        pts, uv = _full_res_points(fd, box_f, margin, ~_label_table(fd, part_labels[f]))
+        if len(pts):
+            canon = transform_points(pts, rot.T, -rot.T @ tr)
+            full_pix[f] = (canon, uv)
+            fine.append(canon)
+    if fine:
+        part_pts = np.concatenate(fine)
+        box = _refit_box(box, part_pts)
+    t3 = time.perf_counter()
+
+    # --- mesh of both sides (front at the canonical pose, inner side at the most open)
+    mesh_frames = [key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, p.mesh_key_frames).round())]
+    verts, faces = [], []
+    base = 0
+    for f in mesh_frames:
+        if f not in full_pix:
+            continue
+        canon, uv = full_pix[f]
+        inside = box.contains(canon, 5.0)
+        v_k, f_k = _mesh_key_frame(frames[f], canon[inside], uv[inside], p.mesh_stride_px)
+        if len(f_k):
+            verts.append(v_k)
+            faces.append(f_k + base)
+            base += len(v_k)
+    t4 = time.perf_counter()
+
+    # --- results
+    axes = box.axes
+    normal_axis = 1
+    rest = [0, 2]
+    up_dots = [abs(axes[:, k] @ up) for k in rest]
+    h_axis = rest[int(np.argmax(up_dots))]
+    w_axis = rest[1 - int(np.argmax(up_dots))]
+    if joint == "prismatic":
+        # NPCA axes: the front normal is the one closest to the dominant normal direction
+        dom = np.concatenate(nrm_all)
+        normal_axis = int(np.argmax([np.sum(np.abs(dom @ axes[:, k])) for k in range(3)]))
+        rest = [k for k in range(3) if k != normal_axis]
+        up_dots = [abs(axes[:, k] @ up) for k in rest]
+        h_axis = rest[int(np.argmax(up_dots))]
+        w_axis = rest[1 - int(np.argmax(up_dots))]
+    model.part_size = np.array([box.size[w_axis], box.size[normal_axis], box.size[h_axis]])
+    if joint == "revolute":
+        a = a + ((box.centre - a) @ u) * u
+        model.range_value = float(np.degrees(np.nanmax(rel_states) - np.nanmin(rel_states)))
+        model.state_min = float(np.degrees(np.nanmin(rel_states)))
+        model.state_max = float(np.degrees(np.nanmax(rel_states)))
+    else:
+        a = box.centre.copy()
+        model.range_value = float(np.nanmax(rel_states) - np.nanmin(rel_states))
+        model.state_min = float(np.nanmin(rel_states))
+        model.state_max = float(np.nanmax(rel_states))
+    model.axis_point = a
+    model.axis_dir = unit(u)
+    model.box = box
+    model.movable_tracks = sorted(movable_ids)
+    model.states = rel_states
+    model.key_frames = key
+    model.canonical_frame = tb
+    model.part_points = part_pts
+    if verts:
+        model.mesh_vertices = np.concatenate(verts)
+        model.mesh_faces = np.concatenate(faces)
+    model.timings_ms = {"classify": (t1 - t0) * 1e3, "joint": (t2 - t1) * 1e3, "box": (t3 - t2) * 1e3,
+                        "mesh": (t4 - t3) * 1e3}
+    return model
+
+
+def _label_table(fd: FrameData, wanted: np.ndarray) -> np.ndarray:
+    """Lookup table grid label → bool from a per-label flag array (label 0 = unlabelled → False)."""
+    n = int(fd.surfaces.labels.max()) + 1 if fd.surfaces.labels.size else 1
+    table = np.zeros(max(n, len(wanted)), bool)
+    table[: len(wanted)] = wanted
+    return table
+
+
+def _refine_prismatic(frames: list[FrameData], key: list[int], box: Box, u: np.ndarray, rel_states: np.ndarray,
+                      tb: int, p: ModelingParams, margin: np.ndarray, part_labels: dict[int, np.ndarray]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Multi-view ICP (paper V-E): register each key frame's part cloud to the growing model; the
+    registered translations give the drawer's direction and travel."""
+    rng = np.random.default_rng(1)
+    clouds: dict[int, np.ndarray] = {}
+    for f in key:
+        pts, idx = _grid_points(frames[f])
+        canon = pts - u * rel_states[f]
+        lab = frames[f].surfaces.labels.ravel()[idx]
+        inside = box.contains(canon, margin) & _label_table(frames[f], part_labels[f])[lab]
+        c = pts[inside]
+        if len(c) > p.icp_points:
+            c = c[rng.choice(len(c), p.icp_points, replace=False)]
+        clouds[f] = c
+    order = sorted(key, key=lambda f: abs(rel_states[f]))
+    base = order[0]
+    model_pts = clouds[base] - u * rel_states[base]
+    shifts = {base: u * rel_states[base]}
+    for f in order[1:]:
+        init = u * rel_states[f]
+        src = clouds[f] - init
+        if len(src) < 50 or len(model_pts) < 50:
+            shifts[f] = init
+            continue
+        tree = cKDTree(model_pts)
+        rot, tr = _icp(src, tree, model_pts, p.icp_iterations, 40.0)
+        if np.degrees(Rotation.from_matrix(rot).magnitude()) > 3 or np.linalg.norm(tr) > 60:
+            shifts[f] = init          # ICP diverged: keep the surface-based estimate
+            continue
+        # canonical = rot @ (x - init) + tr  ⇒  x ≈ canonical + init - tr (small rotation)
+        shifts[f] = init - tr
+        model_pts = np.concatenate([model_pts, transform_points(src, rot, tr)])
+        if len(model_pts) > 4 * p.icp_points:
+            model_pts = model_pts[rng.choice(len(model_pts), 4 * p.icp_points, replace=False)]
+    disp = np.array([shifts[f] for f in key])
+    if np.ptp(disp @ u) < 20:
+        return u, rel_states
+    centred = disp - disp.mean(0)
+    d = np.linalg.eigh(centred.T @ centred)[1][:, -1]
+    if d @ u < 0:
+        d = -d
+    out = rel_states.copy()
+    for f in key:
+        out[f] = float(shifts[f] @ d)
+    # other frames: rescale the surface-based states onto the refined direction
+    out[np.isfinite(out)] -= out[tb] if np.isfinite(out[tb]) else 0.0
+    return d, out
+
+
+def describe_model(model: ArticulatedModel) -> dict[str, Any]:
+    """The JSON result keys of a successful model (mm, degrees, output frame)."""
+    out: dict[str, Any] = {
+        "mode": "articulated",
+        "joint": model.joint,
+        "axis_point_mm": [round(float(v), 1) for v in model.axis_point],
+        "axis_dir": [round(float(v), 5) for v in model.axis_dir],
+    }
+    if model.joint == "revolute":
+        out["range_deg"] = round(model.range_value, 2)
+    else:
+        out["range_mm"] = round(model.range_value, 1)
+    out["part_size_mm"] = [round(float(v), 1) for v in model.part_size]
+    out["movable_surfaces"] = len(model.movable_tracks)
+    return out
+
+
+__all__ = ["ArticulatedModel", "Box", "FrameData", "Intrinsics", "ModelingParams", "SegmentationParams",
+           "describe_model", "model_part", "track_frames"]
