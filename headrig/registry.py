@@ -38,10 +38,13 @@ DECODERS: dict[str, str] = {}
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "articulated": "headrig.benchmarks.articulated:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
-MODELERS: dict[str, str] = {}
+MODELERS: dict[str, str] = {
+    "articulated": "headrig.modelers.articulated:ArticulatedModeler",
+}
 
 _GROUPS = {
     "headrig.devices": DEVICE_KINDS,

@@ -387,26 +387,29 @@ def _robust_extent(q: np.ndarray, pct: float = 0.5) -> tuple[float, float]:
     return float(lo - pad), float(hi + pad)
 
 
-def npca_box(points: np.ndarray, normals: np.ndarray, weights: np.ndarray, joint: str,
-             u: np.ndarray) -> Box:
-    """Box aligned with the normal principal components (equation 8); for a door, one axis is the hinge."""
-    c = (normals * weights[:, None]).T @ normals
-    vecs = np.linalg.eigh(c)[1][:, ::-1]
-    if joint == "revolute":
-        front = vecs[:, 0] - (vecs[:, 0] @ u) * u
-        if np.linalg.norm(front) < 0.5:
-            front = vecs[:, 1] - (vecs[:, 1] @ u) * u
-        front = unit(front)
-        axes = np.stack([np.cross(front, u), front, u], axis=1)
+def npca_box(points: np.ndarray, normals: np.ndarray, weights: np.ndarray, front: np.ndarray,
+             hinge: np.ndarray | None, up: np.ndarray | None) -> Box:
+    """Box aligned with the normal principal components (equation 8), columns (across, front normal, along).
+
+    ``front``: the part's front normal (the reference surface's). The in-plane axes are the NPCA
+    components within the front plane unless the geometry fixes them: a door's hinge axis, or — for a
+    vertical front in a gravity-aligned frame — the vertical.
+    """
+    front = unit(front)
+    if hinge is not None:
+        along = unit(hinge - (hinge @ front) * front)
+    elif up is not None and abs(float(up @ front)) < 0.5:
+        along = unit(up - (up @ front) * front)
     else:
-        axes = vecs.copy()
-        if np.linalg.det(axes) < 0:
-            axes[:, 2] = -axes[:, 2]
+        c = (normals * weights[:, None]).T @ normals
+        vecs = np.linalg.eigh(c)[1][:, ::-1]
+        cand = [unit(v - (v @ front) * front) for v in vecs.T if np.linalg.norm(v - (v @ front) * front) > 0.3]
+        along = cand[0] if cand else unit(np.cross(front, [1.0, 0.0, 0.0]))
+    across = np.cross(front, along)
+    axes = np.stack([across, front, along], axis=1)
     q = transform_points(points, axes.T)
     lo_hi = np.array([_robust_extent(q[:, k]) for k in range(3)])
-    centre_l = lo_hi.mean(axis=1)
-    size = lo_hi[:, 1] - lo_hi[:, 0]
-    return Box(axes @ centre_l, axes, size)
+    return Box(axes @ lo_hi.mean(axis=1), axes, lo_hi[:, 1] - lo_hi[:, 0])
 
 
 def _refit_box(box: Box, points: np.ndarray) -> Box:
@@ -522,8 +525,12 @@ def track_frames(frames: list[FrameData], match: MatchParams) -> TrackingResult:
 
 
 def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingParams, up: np.ndarray,
-               seed: int = 0) -> ArticulatedModel:
-    """Reference → joint → classes → box → inliers → mesh, from tracked frames."""
+               seed: int = 0, gravity_up: bool = True) -> ArticulatedModel:
+    """Reference → joint → classes → box → inliers → mesh, from tracked frames.
+
+    ``up``: the vertical of the output frame; ``gravity_up``: whether it is known (a world frame) or only a
+    guess (a camera frame), in which case it names width and height but does not orient the box.
+    """
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     n_frames = len(frames)
@@ -609,7 +616,10 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         model.ok = False
         model.reason = "the movable surfaces left too few points in the key frames to build the part box"
         return model
-    box = npca_box(part_pts, np.concatenate(nrm_all), np.concatenate(w_all), joint, u)
+    ref_front = unit(np.mean([_part_transform(joint, u, a, rel_states[f])[0].T @ ref.normals[ref.at(f)]
+                              for f in ref.frames[:: max(1, len(ref.frames) // 20)]], axis=0))
+    box = npca_box(part_pts, np.concatenate(nrm_all), np.concatenate(w_all), ref_front,
+                   u if joint == "revolute" else None, up if gravity_up else None)
 
     # --- surfaces mostly inside the box are part of it too (IV-C)
     margin = p.box_margin_mm + 0.03 * box.size
@@ -680,21 +690,13 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
             base += len(v_k)
     t4 = time.perf_counter()
 
-    # --- results
+    # --- results: size (across, thickness, along), the in-plane one closer to the vertical is the height
     axes = box.axes
+    if abs(axes[:, 2] @ up) >= abs(axes[:, 0] @ up):
+        w_axis, h_axis = 0, 2
+    else:
+        w_axis, h_axis = 2, 0
     normal_axis = 1
-    rest = [0, 2]
-    up_dots = [abs(axes[:, k] @ up) for k in rest]
-    h_axis = rest[int(np.argmax(up_dots))]
-    w_axis = rest[1 - int(np.argmax(up_dots))]
-    if joint == "prismatic":
-        # NPCA axes: the front normal is the one closest to the dominant normal direction
-        dom = np.concatenate(nrm_all)
-        normal_axis = int(np.argmax([np.sum(np.abs(dom @ axes[:, k])) for k in range(3)]))
-        rest = [k for k in range(3) if k != normal_axis]
-        up_dots = [abs(axes[:, k] @ up) for k in rest]
-        h_axis = rest[int(np.argmax(up_dots))]
-        w_axis = rest[1 - int(np.argmax(up_dots))]
     model.part_size = np.array([box.size[w_axis], box.size[normal_axis], box.size[h_axis]])
     if joint == "revolute":
         a = a + ((box.centre - a) @ u) * u
