@@ -53,15 +53,16 @@ class ModelingParams:
     c_time_frames: int = 6            # reference observed over more than this many frames …
     c_time_fraction: float = 0.2      # … and this fraction of the sequence
     c_area_mm2: float = 30_000.0      # mean ellipse area of the reference
-    c_motion_mm: float = 60.0         # largest displacement of its centre
-    c_motion_rel: float = 0.25        # … and this fraction of its size (4σ of the major axis) …
+    c_motion_mm: float = 60.0         # largest displacement of its plane (or of its centre …
+    c_motion_rel: float = 0.25        # … by this fraction of its size, for a part sliding in its plane)
     c_turn_deg: float = 20.0          # … unless its normal turns more than this
+    max_size_change: float = 0.08     # relative σ of the ellipse axes of a surface sliding in its plane
     max_planarity: float = 0.2        # σ3/σ2 of the reference (an arm is ~0.4)
     samples: int = 12                 # frame pairs sampled per surface for the classification
     min_reference_motion_mm: float = 40.0   # a sampled pair must move the reference at least this …
     min_reference_turn_deg: float = 8.0     # … or turn it this much
-    dist_threshold_mm: float = 40.0   # h_dist: predicted vs observed centre
-    dist_threshold_rel: float = 0.08  #   … plus this fraction of the distance from the reference centre
+    dist_threshold_mm: float = 30.0   # h_dist: predicted vs observed centre
+    dist_threshold_rel: float = 0.05  #   … plus this fraction of the distance from the reference centre
     ang_threshold_deg: float = 10.0   # h_ang: predicted vs observed normal
     w_dist: float = 0.7
     w_ang: float = 0.3
@@ -72,6 +73,7 @@ class ModelingParams:
     box_inside_fraction: float = 0.8  # a surface with this share of its points inside the box is part
     mesh_key_frames: int = 3
     mesh_stride_px: int = 4
+    consistency_voxel_mm: float = 15.0   # part points must recur in this voxel in another key frame
     icp_iterations: int = 12
     icp_points: int = 3000
 
@@ -208,12 +210,17 @@ def select_reference(tracks: list[Track], n_frames: int, p: ModelingParams) -> i
             continue
         if t.planarity > p.max_planarity:
             continue
-        # a static surface's centre also moves when something occludes part of it: a moving
-        # reference must move by a good part of its own size, or turn
-        size = 4.0 * float(np.median([s.sigmas_mm[0] for s in t.surfaces]))
+        # a static surface's centre also moves when something occludes or uncovers part of it, but its
+        # plane stays: the reference's plane must shift or turn — or, for a part sliding within its own
+        # plane, the centre must move while the surface keeps its size
+        offsets = np.einsum("ij,ij->i", t.normals, t.centres)
         turn = float(np.degrees(np.arccos(np.clip(np.min(t.normals @ t.normals[0]), -1, 1))))
-        if t.f_motion <= p.c_motion_rel * size and turn < p.c_turn_deg:
-            continue
+        if np.ptp(offsets) <= p.c_motion_mm and turn < p.c_turn_deg:
+            sig = np.array([s.sigmas_mm[:2] for s in t.surfaces])
+            size = 4.0 * float(np.median(sig[:, 0]))
+            steady = bool(np.all(np.std(sig, axis=0) <= p.max_size_change * np.mean(sig, axis=0)))
+            if not (steady and t.f_motion > max(p.c_motion_mm, p.c_motion_rel * size)):
+                continue
         score = float(t.areas.sum())
         if score > best_score:
             best, best_score = t.index, score
@@ -251,17 +258,20 @@ def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.
         common = np.intersect1d(t.frames, ref.frames)
         if len(common) < 3:
             continue
-        pairs: list[tuple[int, int]] = []
-        # sample pairs (t, td) far apart in time so that the reference moved between them
-        for _ in range(6 * p.samples):
-            a, b = sorted(rng.choice(common, 2, replace=False))
-            ia, ib = ref.at(a), ref.at(b)
-            move = np.linalg.norm(ref.centres[ib] - ref.centres[ia])
-            turn = np.degrees(np.arccos(np.clip(ref.normals[ia] @ ref.normals[ib], -1, 1)))
-            if move >= p.min_reference_motion_mm or turn >= p.min_reference_turn_deg:
-                pairs.append((ia, ib))
-            if len(pairs) >= p.samples:
-                break
+        # sample pairs (t, td) over which the reference moved the most: a surface that only roughly
+        # follows the part (the hand and arm pulling it) drifts away from the prediction there
+        sub = common if len(common) <= 40 else common[np.linspace(0, len(common) - 1, 40).astype(int)]
+        ia_all, ib_all = np.triu_indices(len(sub), 1)
+        ref_idx = np.array([ref.at(f) for f in sub])
+        move = np.linalg.norm(ref.centres[ref_idx[ib_all]] - ref.centres[ref_idx[ia_all]], axis=1)
+        turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", ref.normals[ref_idx[ia_all]],
+                                                      ref.normals[ref_idx[ib_all]]), -1, 1)))
+        strength = np.maximum(move / p.min_reference_motion_mm, turn / p.min_reference_turn_deg)
+        ok = np.flatnonzero(strength >= 1.0)
+        if len(ok) > p.samples:
+            top = ok[np.argsort(-strength[ok])[: 3 * p.samples]]
+            ok = rng.choice(top, p.samples, replace=False)
+        pairs = [(int(ref_idx[ia_all[k]]), int(ref_idx[ib_all[k]])) for k in ok]
         if len(pairs) < 2:
             continue
         cm = cb = co = 0.0
@@ -274,6 +284,10 @@ def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.
             reach = np.linalg.norm(t.centres[jb] - ref.centres[ib])
             thr = p.dist_threshold_mm + p.dist_threshold_rel * reach
             cos_thr = np.cos(np.radians(p.ang_threshold_deg))
+            # a pair that moves the candidate less than the tolerances cannot tell movable from static
+            if (np.linalg.norm(pred_c - t.centres[ja]) < 2 * thr
+                    and pred_n @ t.normals[ja] > np.cos(np.radians(2 * p.ang_threshold_deg))):
+                continue
             dm = float(np.linalg.norm(pred_c - t.centres[jb]) < thr)
             am = float(pred_n @ t.normals[jb] >= cos_thr)
             db = float(np.linalg.norm(t.centres[ja] - t.centres[jb]) < thr)
@@ -283,8 +297,11 @@ def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.
             cm += gm
             cb += gb
             co += 1.0 - max(gm, gb)
+        if cm + cb + co == 0:
+            continue
         t.scores = (cm, cb, co)
-        t.label = (MOVABLE, BACKGROUND, OTHER)[int(np.argmax([cm, cb, co]))]
+        # ties go against "movable": only a clear majority moves a surface into the part
+        t.label = MOVABLE if cm > max(cb, co) else (BACKGROUND if cb >= co else OTHER)
 
 
 # --------------------------------------------------------------------------- joint
@@ -561,7 +578,10 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         fit = estimate_revolute(centres, ref.normals, p.revolute_method, p.bisector_key_step)
         u, a = fit.axis_dir, fit.axis_point
         model.fit_rms_mm = fit.rms_mm
-        helpers = [t for t in tracks if t.label == MOVABLE and t.index != ref.index and len(t.frames) >= 5
+        # other large, planar movable surfaces that turned enough share the axis (their normals are
+        # trustworthy; a thin edge's minor axis is not)
+        helpers = [t for t in tracks if t.label == MOVABLE and t.index != ref.index and len(t.frames) >= 8
+                   and t.planarity <= p.max_planarity and t.f_area >= 0.5 * p.c_area_mm2
                    and np.degrees(np.ptp(signed_angle_about(u, t.normals[0], t.normals))) >= 10]
         if p.revolute_method == "wide" and helpers:
             u2, a2 = _fit_revolute_tracks([ref, *helpers], u, a)
@@ -670,6 +690,14 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
             full_pix[f] = (canon, uv)
             fine.append(canon)
     if fine:
+        # the part is rigid: its points coincide in the canonical pose from every key frame, while
+        # background pixels that slipped into a surface label land somewhere else in each
+        if len(fine) >= 3:
+            keep = _consistent_voxels(fine, p.consistency_voxel_mm)
+            for f, k in zip([f for f in key if f in full_pix], keep):
+                canon, uv = full_pix[f]
+                full_pix[f] = (canon[k], uv[k])
+            fine = [c[k] for c, k in zip(fine, keep)]
         part_pts = np.concatenate(fine)
         box = _refit_box(box, part_pts)
     t3 = time.perf_counter()
@@ -722,6 +750,18 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     model.timings_ms = {"classify": (t1 - t0) * 1e3, "joint": (t2 - t1) * 1e3, "box": (t3 - t2) * 1e3,
                         "mesh": (t4 - t3) * 1e3}
     return model
+
+
+def _consistent_voxels(clouds: list[np.ndarray], voxel_mm: float) -> list[np.ndarray]:
+    """Per cloud, the points whose voxel is also occupied in at least one other cloud."""
+    keys = []
+    for c in clouds:
+        v = np.floor(c / voxel_mm).astype(np.int64)
+        keys.append((v[:, 0] * 1_000_003 + v[:, 1]) * 1_000_033 + v[:, 2])
+    uniq = [np.unique(k) for k in keys]
+    allk, counts = np.unique(np.concatenate(uniq), return_counts=True)
+    shared = allk[counts >= 2]
+    return [np.isin(k, shared) for k in keys]
 
 
 def _label_table(fd: FrameData, wanted: np.ndarray) -> np.ndarray:

@@ -222,8 +222,10 @@ def edge_mask(z: np.ndarray, normals: np.ndarray, params: SegmentationParams,
     return edges
 
 
-def grow_labels(labels: np.ndarray, z: np.ndarray, jump_mm: np.ndarray, iterations: int) -> None:
-    """Grow labels (in place) into unlabelled, measured pixels that continue a neighbour's depth."""
+def grow_labels(labels: np.ndarray, z: np.ndarray, jump_mm: np.ndarray, normals: np.ndarray,
+                cos_threshold: float, iterations: int) -> None:
+    """Grow labels (in place) into unlabelled, measured pixels that continue a neighbour's surface:
+    depth step below ``jump_mm`` and normals within the angle threshold (pixels without a normal stay)."""
     h, w = labels.shape
     pad_lab = np.zeros((h + 2, w + 2), np.int32)
     pad_lab[1:-1, 1:-1] = labels
@@ -231,9 +233,12 @@ def grow_labels(labels: np.ndarray, z: np.ndarray, jump_mm: np.ndarray, iteratio
     pad_z[1:-1, 1:-1] = z
     pad_thr = np.zeros((h + 2, w + 2), np.float32)
     pad_thr[1:-1, 1:-1] = jump_mm
+    pad_n = np.zeros((h + 2, w + 2, 3), np.float32)
+    pad_n[1:-1, 1:-1] = normals
     flat_lab = pad_lab.ravel()
     flat_z = pad_z.ravel()
     flat_thr = pad_thr.ravel()
+    flat_n = pad_n.reshape(-1, 3)
     todo = np.flatnonzero((flat_lab == 0) & (flat_z > 0))
     offsets = (1, -1, w + 2, -(w + 2))
     for _ in range(iterations):
@@ -242,10 +247,15 @@ def grow_labels(labels: np.ndarray, z: np.ndarray, jump_mm: np.ndarray, iteratio
         new_lab = np.zeros(todo.size, np.int32)
         zt = flat_z[todo]
         thr = flat_thr[todo]
+        nt = flat_n[todo]
         for off in offsets:
             nb = todo + off
             lab = flat_lab[nb]
             ok = (new_lab == 0) & (lab > 0) & (np.abs(flat_z[nb] - zt) < thr)
+            if ok.any():
+                cand = np.flatnonzero(ok)
+                dots = np.einsum("ij,ij->i", nt[cand], flat_n[nb[cand]])
+                ok[cand[dots < cos_threshold]] = False
             new_lab[ok] = lab[ok]
         got = new_lab > 0
         if not got.any():
@@ -286,7 +296,8 @@ def extract_surfaces(depth_mm: np.ndarray, intr: Intrinsics, params: Segmentatio
     remap = np.zeros(n_lab, np.int32)
     remap[keep] = np.arange(1, int(keep.sum()) + 1)
     labels = remap[labels]
-    grow_labels(labels, z, 0.6 * jump, params.grow_iterations)
+    grow_labels(labels, z, 0.6 * jump, normals, float(np.cos(np.radians(params.angle_threshold_deg))),
+                params.grow_iterations)
     t2 = time.perf_counter()
     surfaces = describe_surfaces(labels, x, y, z, normals, params)
     t3 = time.perf_counter()
