@@ -256,19 +256,44 @@ def _revolute_bisector(x: np.ndarray, key_step: int) -> RevoluteFit:
 
 
 def estimate_prismatic(centres: np.ndarray, plane_normal: np.ndarray | None = None,
-                       plane_offsets: np.ndarray | None = None) -> PrismaticFit:
+                       plane_offsets: np.ndarray | None = None, noise_floor_mm: float = 5.0) -> PrismaticFit:
     """Direction and per-frame travel of a translating surface (direction signed: opening positive).
 
-    With the surface's mean normal and per-frame plane offsets (n·x), the travel along the direction
-    is taken from the planes (insensitive to occlusion shifting the centre within the plane) whenever
-    the direction is within 60° of the normal.
+    With the surface's normal: a drawer usually slides along its front's normal, which the plane fit
+    knows far better than any line through noisy centres. Both hypotheses are compared by BIC on the
+    centres' distances from the line (variance floored at ``noise_floor_mm``: a few mm of centre bias
+    from occlusion is no evidence of an oblique slide); the travel is then taken from the plane
+    offsets (insensitive to where on the plane the centre is measured) when the direction is within 60°
+    of the normal.
     """
-    fit = fit_line(centres)
+    x = np.asarray(centres, np.float64)
+    fit = fit_line(x)
+    if plane_normal is not None:
+        nrm = unit(np.asarray(plane_normal, np.float64))
+        if nrm @ fit.direction < 0:
+            nrm = -nrm
+        mean = x.mean(0)
+
+        def perp_var(d: np.ndarray) -> float:
+            # robust per-axis variance of the 2-D offsets from the line: median |r|² = 2σ² ln 2
+            rel = x - mean
+            perp = rel - np.outer(rel @ d, d)
+            sq = np.sum(perp ** 2, axis=1)
+            return max(float(np.median(sq)) / (2 * np.log(2)), noise_floor_mm ** 2)
+
+        n = len(x)
+        bic_free = 2 * n * np.log(perp_var(fit.direction)) + 2 * np.log(n)
+        bic_normal = 2 * n * np.log(perp_var(nrm))
+        if bic_normal <= bic_free:
+            s = (x - mean) @ nrm
+            rel = x - mean
+            perp = rel - np.outer(s, nrm)
+            fit = PrismaticFit(mean, nrm, s - s[0], float(np.sqrt(np.mean(np.sum(perp ** 2, axis=1)))))
     if plane_normal is not None and plane_offsets is not None:
-        cosang = float(plane_normal @ fit.direction)
+        cosang = float(unit(np.asarray(plane_normal, np.float64)) @ fit.direction)
         if abs(cosang) > 0.5:
-            s = (np.asarray(plane_offsets) - plane_offsets[0]) / cosang
-            fit.states_mm = s
+            offs = np.asarray(plane_offsets, np.float64)
+            fit.states_mm = (offs - offs[0]) / cosang
     if fit.states_mm[np.argmax(np.abs(fit.states_mm))] < 0:
         fit.direction = -fit.direction
         fit.states_mm = -fit.states_mm

@@ -64,8 +64,8 @@ class ModelingParams:
     dist_threshold_mm: float = 30.0   # h_dist: predicted vs observed centre
     dist_threshold_rel: float = 0.05  #   … plus this fraction of the distance from the reference centre
     ang_threshold_deg: float = 10.0   # h_ang: predicted vs observed normal
-    w_dist: float = 0.7
-    w_ang: float = 0.3
+    w_dist: float = 0.5               # equation 6: a surface must match in position and in normal
+    w_ang: float = 0.5
     key_frames: int = 10
     revolute_method: str = "wide"     # "wide" (default) or "bisector" (the paper's)
     bisector_key_step: int = 5
@@ -343,9 +343,12 @@ def _fit_revolute_tracks(tracks: list[Track], u0: np.ndarray, a0: np.ndarray) ->
 
 
 def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u: np.ndarray,
-                  a: np.ndarray, ref_plane_states: np.ndarray | None) -> np.ndarray:
+                  a: np.ndarray, ref_plane_states: np.ndarray | None, p: ModelingParams) -> np.ndarray:
     """Joint state per frame (rad or mm; nan = unknown), from the reference and the other movable tracks."""
     states = np.full(n_frames, np.nan)
+
+    def trusted(t: Track) -> bool:
+        return _trusted(t, p)
 
     def raw(t: Track) -> np.ndarray:
         if joint == "revolute":
@@ -355,7 +358,7 @@ def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u:
     ref_raw = ref_plane_states if ref_plane_states is not None else raw(ref)
     states[ref.frames] = ref_raw
     for t in tracks:
-        if t.label != MOVABLE or t.index == ref.index:
+        if t.label != MOVABLE or t.index == ref.index or not trusted(t):
             continue
         if joint == "revolute" and np.degrees(np.arccos(min(1.0, abs(float(np.mean(t.normals, 0) @ u))
                                                        / max(np.linalg.norm(np.mean(t.normals, 0)), 1e-9)))) < 30:
@@ -580,8 +583,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         model.fit_rms_mm = fit.rms_mm
         # other large, planar movable surfaces that turned enough share the axis (their normals are
         # trustworthy; a thin edge's minor axis is not)
-        helpers = [t for t in tracks if t.label == MOVABLE and t.index != ref.index and len(t.frames) >= 8
-                   and t.planarity <= p.max_planarity and t.f_area >= 0.5 * p.c_area_mm2
+        helpers = [t for t in tracks if t.label == MOVABLE and t.index != ref.index and _trusted(t, p)
                    and np.degrees(np.ptp(signed_angle_about(u, t.normals[0], t.normals))) >= 10]
         if p.revolute_method == "wide" and helpers:
             u2, a2 = _fit_revolute_tracks([ref, *helpers], u, a)
@@ -595,7 +597,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         u, a = pfit.direction, pfit.point
         plane_states = pfit.states_mm
         model.fit_rms_mm = pfit.rms_mm
-    states = _track_states(tracks, ref, n_frames, joint, u, a, plane_states)
+    states = _track_states(tracks, ref, n_frames, joint, u, a, plane_states, p)
     known = np.flatnonzero(np.isfinite(states))
     # canonical pose: the most closed observed state
     tb = int(known[np.argmin(states[known])])
@@ -752,6 +754,11 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     return model
 
 
+def _trusted(t: Track, p: ModelingParams) -> bool:
+    """A movable track whose normals and centres can carry the joint (long, large and planar)."""
+    return len(t.frames) >= 8 and t.planarity <= p.max_planarity and t.f_area >= 0.5 * p.c_area_mm2
+
+
 def _consistent_voxels(clouds: list[np.ndarray], voxel_mm: float) -> list[np.ndarray]:
     """Per cloud, the points whose voxel is also occupied in at least one other cloud."""
     keys = []
@@ -776,7 +783,7 @@ def _refine_prismatic(frames: list[FrameData], key: list[int], box: Box, u: np.n
                       tb: int, p: ModelingParams, margin: np.ndarray, part_labels: dict[int, np.ndarray]
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Multi-view ICP (paper V-E): register each key frame's part cloud to the growing model; the
-    registered translations give the drawer's direction and travel."""
+    registered translations refine the drawer's travel."""
     rng = np.random.default_rng(1)
     clouds: dict[int, np.ndarray] = {}
     for f in key:
@@ -808,19 +815,14 @@ def _refine_prismatic(frames: list[FrameData], key: list[int], box: Box, u: np.n
         model_pts = np.concatenate([model_pts, transform_points(src, rot, tr)])
         if len(model_pts) > 4 * p.icp_points:
             model_pts = model_pts[rng.choice(len(model_pts), 4 * p.icp_points, replace=False)]
-    disp = np.array([shifts[f] for f in key])
-    if np.ptp(disp @ u) < 20:
-        return u, rel_states
-    centred = disp - disp.mean(0)
-    d = np.linalg.eigh(centred.T @ centred)[1][:, -1]
-    if d @ u < 0:
-        d = -d
+    # the slide direction stays the surface fit's (point-to-point ICP on mostly planar clouds slides
+    # sideways); the registration refines how far each key frame had moved along it
     out = rel_states.copy()
     for f in key:
-        out[f] = float(shifts[f] @ d)
-    # other frames: rescale the surface-based states onto the refined direction
-    out[np.isfinite(out)] -= out[tb] if np.isfinite(out[tb]) else 0.0
-    return d, out
+        out[f] = float(shifts[f] @ u)
+    if np.isfinite(out[tb]):
+        out[np.isfinite(out)] -= out[tb]
+    return u, out
 
 
 def describe_model(model: ArticulatedModel) -> dict[str, Any]:
