@@ -3,7 +3,8 @@ benchmarks and modelers.
 
 Entries are ``"module:attribute"`` strings imported on first use, so ``headrig --help`` does not pay for
 OpenCV. Third-party packages add entries through entry points in the groups ``headrig.devices``,
-``headrig.commands``, ``headrig.decoders``, ``headrig.benches`` and ``headrig.modelers``.
+``headrig.commands``, ``headrig.decoders``, ``headrig.benches``, ``headrig.modelers`` and
+``headrig.replay_stages``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ if TYPE_CHECKING:
 #: device kind -> Device subclass (see headrig.device.Device)
 DEVICE_KINDS: dict[str, str] = {
     "pattern": "headrig.testsource:PatternDevice",
+    "stereo": "headrig.drivers.stereo.device:StereoDevice",
 }
 
 #: subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int`` (and a docstring = help)
@@ -30,6 +32,10 @@ COMMANDS: dict[str, str] = {
     "salvage": "headrig.cli.salvage",
     "bench": "headrig.cli.bench",
     "decode": "headrig.cli.decode",
+    "batch": "headrig.cli.batch",
+    "calibrate": "headrig.cli.calibrate",
+    "simulate": "headrig.sim.cli_simulate",
+    "demo": "headrig.sim.cli_demo",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
@@ -38,6 +44,8 @@ DECODERS: dict[str, str] = {}
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "stereo": "headrig.benchmarks.stereo:run",
+    "sim": "headrig.sim.bench:run",
     "articulated": "headrig.benchmarks.articulated:run",
 }
 
@@ -46,12 +54,23 @@ MODELERS: dict[str, str] = {
     "articulated": "headrig.modelers.articulated:ArticulatedModeler",
 }
 
+#: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
+#: order: name -> module with ``add_arguments(parser)`` and ``create(args) -> Stage | None`` (None = not
+#: asked for). A stage is what headrig.pipeline.Pipeline runs (``handle(envelope, emit)``, ``close(emit)``).
+REPLAY_STAGES: dict[str, str] = {}
+
+#: stages the daemon (`headrig run`) runs live on the bus: name -> callable(rig: RigConfig) returning
+#: None (not configured) or (stage, input message types); each runs as a headrig.pipeline.BusStage.
+LIVE_STAGES: dict[str, str] = {}
+
 _GROUPS = {
     "headrig.devices": DEVICE_KINDS,
     "headrig.commands": COMMANDS,
     "headrig.decoders": DECODERS,
     "headrig.benches": BENCHES,
     "headrig.modelers": MODELERS,
+    "headrig.replay_stages": REPLAY_STAGES,
+    "headrig.live_stages": LIVE_STAGES,
 }
 _plugins_loaded = False
 
@@ -95,7 +114,10 @@ def validate_device_options(dev: DeviceConfig, where: str) -> Any:
     """Check a device entry's ``options`` against its kind's ``Options`` dataclass; return the options."""
     from headrig.config import dataclass_from_table
 
-    cls = device_class(dev.kind)
+    try:
+        cls = device_class(dev.kind)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
     options_cls = getattr(cls, "Options", None)
     if options_cls is None:
         if dev.options:
