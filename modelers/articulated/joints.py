@@ -212,8 +212,10 @@ def _revolute_wide(x: np.ndarray, n: np.ndarray) -> RevoluteFit:
         ax = rel @ u
         radial = np.linalg.norm(rel - np.outer(ax, u), axis=1) - p[4]
         envelope = np.einsum("ij,ij->i", n, rel) - p[5]
-        tilt = (n @ u - p[7]) * max(p[4], 50.0)
-        return np.concatenate([radial, ax - p[6], 2.0 * envelope, tilt])
+        # the normals come from thousands of points per frame, the centres' position along the axis
+        # shifts whenever the image border or an occluder cuts the surface: weigh accordingly
+        tilt = (n @ u - p[7]) * max(p[4], 50.0) * 10.0
+        return np.concatenate([radial, 0.3 * (ax - p[6]), 2.0 * envelope, tilt])
 
     p0 = np.array([0.0, 0.0, 0.0, 0.0, r0, rho0, h0, k0])
     sol = least_squares(residuals, p0, loss="soft_l1", f_scale=3.0, max_nfev=300)
@@ -310,6 +312,7 @@ class ModelChoice:
     joint: str                    # "rigid" | "prismatic" | "revolute"
     bic: dict[str, float]
     rms_mm: dict[str, float]
+    p75_mm: dict[str, float] = field(default_factory=dict)   # 75th percentile of the residuals (robust)
     revolute: RevoluteFit | None = None
     prismatic: PrismaticFit | None = None
     arc_deg: float = 0.0
@@ -419,6 +422,7 @@ def select_joint_model(positions_mm: np.ndarray, orientations: np.ndarray | None
     log_n = np.log(n)
     bic: dict[str, float] = {}
     rms: dict[str, float] = {}
+    p75: dict[str, float] = {}
     floor_rad = np.radians(noise_floor_deg)
     extra = 0 if vec is None else 3
 
@@ -435,6 +439,7 @@ def select_joint_model(positions_mm: np.ndarray, orientations: np.ndarray | None
     res = np.linalg.norm(x - np.median(x, axis=0), axis=1)
     bic["rigid"] = _gauss_nll(res, 3, noise_floor_mm) + orient_nll(const_ang) + (3 + extra) * log_n
     rms["rigid"] = float(np.sqrt(np.mean(res ** 2)))
+    p75["rigid"] = float(np.percentile(res, 75))
 
     line = fit_line(x)
     perp = (x - line.point) - np.outer((x - line.point) @ line.direction, line.direction)
@@ -442,6 +447,7 @@ def select_joint_model(positions_mm: np.ndarray, orientations: np.ndarray | None
     bic["prismatic"] = (_gauss_nll(res, 2, noise_floor_mm) + orient_nll(const_ang)
                         + (4 + extra + n) * log_n)
     rms["prismatic"] = float(np.sqrt(np.mean(res ** 2)))
+    p75["prismatic"] = float(np.percentile(res, 75))
     travel = float(np.ptp(x @ line.direction))
 
     circ: RevoluteFit | None = None
@@ -472,6 +478,7 @@ def select_joint_model(positions_mm: np.ndarray, orientations: np.ndarray | None
         bic["revolute"] = (_gauss_nll(res, dims, noise_floor_mm) + orient_nll(ang_res)
                            + (6 + extra + n) * log_n)
         rms["revolute"] = float(np.sqrt(np.mean(res ** 2)))
+        p75["revolute"] = float(np.percentile(res, 75))
         if vec is None and arc < min_arc_deg:
             bic["revolute"] = np.inf
     except (np.linalg.LinAlgError, ValueError):
@@ -479,7 +486,7 @@ def select_joint_model(positions_mm: np.ndarray, orientations: np.ndarray | None
     moving = max(travel, float(np.max(np.linalg.norm(x - x[0], axis=1)))) >= min_travel_mm
     candidates = {k: v for k, v in bic.items() if moving or k == "rigid"}
     joint = min(candidates, key=lambda k: candidates[k])
-    return ModelChoice(joint, bic, rms, circ, line, arc)
+    return ModelChoice(joint, bic, rms, p75, circ, line, arc)
 
 
 # --------------------------------------------------------------------------- Sturm's logs

@@ -34,6 +34,7 @@ from headrig.modelers.articulated.geometry import project_on, transform_points
 from headrig.modelers.articulated.correspondence import MatchParams, TrackingResult, describe, track_surfaces
 from headrig.modelers.articulated.joints import (
     ModelChoice,
+    RevoluteFit,
     estimate_prismatic,
     estimate_revolute,
     rotation_about,
@@ -58,6 +59,11 @@ class ModelingParams:
     c_turn_deg: float = 20.0          # … unless its normal turns more than this
     max_size_change: float = 0.08     # relative σ of the ellipse axes of a surface sliding in its plane
     max_planarity: float = 0.2        # σ3/σ2 of the reference (an arm is ~0.4)
+    max_size_drift: float = 0.2       # the reference's ellipse axes stay within this of their median …
+    min_steady_share: float = 0.6     # … in this share of its observations
+    max_joint_rms_mm: float = 10.0    # its centres fit the joint model this well (75th percentile) …
+    max_joint_rms_rel: float = 0.03   # … or within this fraction of its size
+    max_reference_candidates: int = 4
     samples: int = 12                 # frame pairs sampled per surface for the classification
     min_reference_motion_mm: float = 40.0   # a sampled pair must move the reference at least this …
     min_reference_turn_deg: float = 8.0     # … or turn it this much
@@ -201,30 +207,54 @@ def build_tracks(frames: list[FrameData], tracking: TrackingResult) -> list[Trac
     return tracks
 
 
-def select_reference(tracks: list[Track], n_frames: int, p: ModelingParams) -> int:
-    """The paper's reference surface (equation 2); -1 when no track qualifies."""
+def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams) -> list[int]:
+    """Tracks that qualify as the paper's reference surface (equation 2), best first.
+
+    Besides C_time, C_area and C_motion: planar, and rigid — a surface of the part keeps its size while
+    it moves (most observations within ``max_size_drift`` of the track's median ellipse), where a static
+    surface that something occludes or uncovers changes size as its centre shifts.
+    """
     need = max(p.c_time_frames, int(p.c_time_fraction * n_frames))
-    best, best_score = -1, 0.0
+    scored: list[tuple[float, int]] = []
     for t in tracks:
         if len(t.frames) <= need or t.f_area <= p.c_area_mm2 or t.f_motion <= p.c_motion_mm:
             continue
         if t.planarity > p.max_planarity:
             continue
-        # a static surface's centre also moves when something occludes or uncovers part of it, but its
-        # plane stays: the reference's plane must shift or turn — or, for a part sliding within its own
-        # plane, the centre must move while the surface keeps its size
+        sig = np.array([s.sigmas_mm[:2] for s in t.surfaces])
+        med = np.median(sig, axis=0)
+        steady_share = float(np.mean(np.all(np.abs(sig - med) <= p.max_size_drift * med, axis=1)))
+        if steady_share < p.min_steady_share:
+            continue
+        # the plane must shift or turn — or, for a part sliding within its own plane, the centre must move
+        # while the surface keeps its size exactly
         offsets = np.einsum("ij,ij->i", t.normals, t.centres)
         turn = float(np.degrees(np.arccos(np.clip(np.min(t.normals @ t.normals[0]), -1, 1))))
         if np.ptp(offsets) <= p.c_motion_mm and turn < p.c_turn_deg:
-            sig = np.array([s.sigmas_mm[:2] for s in t.surfaces])
-            size = 4.0 * float(np.median(sig[:, 0]))
+            size = 4.0 * float(med[0])
             steady = bool(np.all(np.std(sig, axis=0) <= p.max_size_change * np.mean(sig, axis=0)))
             if not (steady and t.f_motion > max(p.c_motion_mm, p.c_motion_rel * size)):
                 continue
-        score = float(t.areas.sum())
-        if score > best_score:
-            best, best_score = t.index, score
-    return best
+        scored.append((float(t.areas.sum()), t.index))
+    return [i for _, i in sorted(scored, reverse=True)]
+
+
+def select_reference(tracks: list[Track], n_frames: int, p: ModelingParams) -> int:
+    """The best reference candidate, -1 when none qualifies."""
+    cands = reference_candidates(tracks, n_frames, p)
+    return cands[0] if cands else -1
+
+
+def _turns_with_its_arc(centres: np.ndarray, fit: RevoluteFit, p: ModelingParams) -> bool:
+    """A rigid part turns its normal by the angle its centre sweeps about the axis; a static surface
+    whose centre wanders as it is uncovered does not."""
+    phi = signed_angle_about(fit.axis_dir, centres[0] - fit.axis_point, centres - fit.axis_point)
+    theta = fit.angles_rad
+    sweep = float(np.percentile(theta, 95) - np.percentile(theta, 5))    # a stray frame is no turn
+    if np.degrees(sweep) < p.c_turn_deg:
+        return False
+    gap = np.abs(np.angle(np.exp(1j * (phi - theta))))
+    return bool(np.degrees(np.median(gap)) <= max(3.0, 0.1 * np.degrees(sweep)))
 
 
 def rect_centres(track: Track, frames: list[FrameData]) -> np.ndarray:
@@ -327,9 +357,9 @@ def _fit_revolute_tracks(tracks: list[Track], u0: np.ndarray, a0: np.ndarray) ->
             rel = x - a
             ax = rel @ u
             out.append(np.linalg.norm(rel - np.outer(ax, u), axis=1) - r)
-            out.append(ax - h)
+            out.append(0.3 * (ax - h))
             out.append(2.0 * (np.einsum("ij,ij->i", n, rel) - rho))
-            out.append((n @ u - kappa) * max(abs(r), 50.0))
+            out.append((n @ u - kappa) * max(abs(r), 50.0) * 10.0)
         return np.concatenate(out)
 
     q0 = [0.0, 0.0, 0.0, 0.0]
@@ -555,21 +585,39 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     rng = np.random.default_rng(seed)
     n_frames = len(frames)
     tracks = build_tracks(frames, tracking)
-    ref_i = select_reference(tracks, n_frames, p)
-    if ref_i < 0:
+    cands = reference_candidates(tracks, n_frames, p)
+    if not cands:
         return ArticulatedModel(False, f"no surface was seen moving for long enough: {len(tracks)} surface "
                                 f"tracks over {n_frames} frames, none larger than {p.c_area_mm2:.0f} mm², "
                                 f"moving more than {p.c_motion_mm:.0f} mm over more than "
                                 f"{max(p.c_time_frames, int(p.c_time_fraction * n_frames))} frames",
                                 tracks=tracks, tracking=tracking)
-    ref = tracks[ref_i]
-    centres = rect_centres(ref, frames)
-    choice = select_joint_model(centres, ref.normals[:, None, :], path_spacing_mm=0.0)
-    model = ArticulatedModel(True, tracks=tracks, reference=ref_i, choice=choice, tracking=tracking)
-    if choice.joint == "rigid":
-        model.ok = False
-        model.reason = "the moving surface did not move as a revolute or prismatic joint (rigid fits best)"
+    # the reference must move as a joint: the first candidate whose centres fit a revolute or prismatic
+    # model closely (a helper's torso walking along, or a surface merging with its neighbours, does not)
+    chosen: tuple[int, np.ndarray, ModelChoice] | None = None
+    first: tuple[int, ModelChoice] | None = None
+    for ci in cands[: p.max_reference_candidates]:
+        t = tracks[ci]
+        c = rect_centres(t, frames)
+        ch = select_joint_model(c, t.normals[:, None, :], path_spacing_mm=0.0)
+        if first is None:
+            first = (ci, ch)
+        size = 4.0 * float(np.median([s.sigmas_mm[0] for s in t.surfaces]))
+        if ch.joint == "revolute" and ch.revolute is not None and not _turns_with_its_arc(c, ch.revolute, p):
+            continue
+        if ch.joint != "rigid" and ch.p75_mm[ch.joint] <= max(p.max_joint_rms_mm, p.max_joint_rms_rel * size):
+            chosen = (ci, c, ch)
+            break
+    if chosen is None:
+        assert first is not None
+        ci, ch = first
+        model = ArticulatedModel(False, tracks=tracks, reference=ci, choice=ch, tracking=tracking)
+        model.reason = (f"no moving surface moved as a revolute or prismatic joint (best: {ch.joint}, residual "
+                        f"{ch.p75_mm[ch.joint]:.0f} mm (75th percentile) over {len(tracks[ci].frames)} frames)")
         return model
+    ref_i, centres, choice = chosen
+    ref = tracks[ref_i]
+    model = ArticulatedModel(True, tracks=tracks, reference=ref_i, choice=choice, tracking=tracking)
     joint = choice.joint
     model.joint = joint
     classify_tracks(tracks, ref, p, rng)
