@@ -187,6 +187,63 @@ def estimate_revolute(centres: np.ndarray, normals: np.ndarray, method: str = "w
     return fit
 
 
+def fit_hinge(surfaces: list[tuple[np.ndarray, np.ndarray]], u0: np.ndarray, a0: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, list[float], float]:
+    """Robust hinge-axis fit shared by one or more rigidly rotating surfaces (centres mm, unit normals).
+
+    Per surface and frame four residuals: the centre's distance from the axis minus the surface's radius;
+    its position along the axis minus the surface's height; the distance from the axis to the surface's
+    plane (its envelope, insensitive to where on the plane the centre is measured) minus its offset; the
+    normal's component along the axis minus its constant value. Solved twice with a soft-L1 loss: first
+    with nominal weights, then with each residual group weighted by its own robust spread, so precise
+    normals (thousands of points per frame) and centres shifted by occlusion or the image border each
+    count for what they are worth. Returns (axis direction, axis point, per-surface radii, rms mm).
+    """
+    e1, e2 = orthonormal_basis(u0)
+
+    def unpack(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return unit(u0 + q[0] * e1 + q[1] * e2), a0 + q[2] * e1 + q[3] * e2
+
+    def groups(q: np.ndarray) -> list[np.ndarray]:
+        u, a = unpack(q)
+        out = [[], [], [], []]
+        for i, (x, n) in enumerate(surfaces):
+            r, rho, h, kappa = q[4 + 4 * i: 8 + 4 * i]
+            rel = x - a
+            ax = rel @ u
+            out[0].append(np.linalg.norm(rel - np.outer(ax, u), axis=1) - r)
+            out[1].append(ax - h)
+            out[2].append(np.einsum("ij,ij->i", n, rel) - rho)
+            out[3].append(n @ u - kappa)
+        return [np.concatenate(g) for g in out]
+
+    def make_residuals(weights: np.ndarray):  # type: ignore[no-untyped-def]
+        def residuals(q: np.ndarray) -> np.ndarray:
+            return np.concatenate([w * g for w, g in zip(weights, groups(q))])
+        return residuals
+
+    q0 = [0.0, 0.0, 0.0, 0.0]
+    radii = []
+    for x, n in surfaces:
+        rel = x - a0
+        ax = rel @ u0
+        radius = float(np.median(np.linalg.norm(rel - np.outer(ax, u0), axis=1)))
+        radii.append(radius)
+        q0 += [radius, float(np.median(np.einsum("ij,ij->i", n, rel))), float(np.median(ax)),
+               float(np.median(n @ u0))]
+    scale = max(float(np.median(radii)), 50.0)
+    nominal = np.array([1.0, 0.3, 2.0, 10.0 * scale])
+    sol = least_squares(make_residuals(nominal), np.array(q0), loss="soft_l1", f_scale=3.0, max_nfev=300)
+    floors = np.array([0.5, 0.5, 0.5, 2e-4])
+    spread = np.array([1.4826 * np.median(np.abs(g - np.median(g))) for g in groups(sol.x)])
+    weights = 1.0 / np.maximum(spread, floors)
+    sol = least_squares(make_residuals(weights), sol.x, loss="soft_l1", f_scale=2.5, max_nfev=300)
+    u, a = unpack(sol.x)
+    g = groups(sol.x)
+    rms = float(np.sqrt(np.mean(g[0] ** 2 + g[1] ** 2)))
+    return u, a, [float(abs(sol.x[4 + 4 * i])) for i in range(len(surfaces))], rms
+
+
 def _revolute_wide(x: np.ndarray, n: np.ndarray) -> RevoluteFit:
     xc = x - x.mean(0)
     nc = n - n.mean(0)
@@ -197,35 +254,12 @@ def _revolute_wide(x: np.ndarray, n: np.ndarray) -> RevoluteFit:
     e1, e2 = orthonormal_basis(u0)
     mean = x.mean(0)
     xy = np.column_stack([xc @ e1, xc @ e2])
-    c2, r0 = _circle_2d(xy)
+    c2, _ = _circle_2d(xy)
     a0 = mean + c2[0] * e1 + c2[1] * e2
-    rho0 = float(np.median(np.einsum("ij,ij->i", n, x - a0)))
-    h0 = float(np.median((x - a0) @ u0))
-    k0 = float(np.median(n @ u0))
-
-    def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return unit(u0 + p[0] * e1 + p[1] * e2), a0 + p[2] * e1 + p[3] * e2
-
-    def residuals(p: np.ndarray) -> np.ndarray:
-        u, a = unpack(p)
-        rel = x - a
-        ax = rel @ u
-        radial = np.linalg.norm(rel - np.outer(ax, u), axis=1) - p[4]
-        envelope = np.einsum("ij,ij->i", n, rel) - p[5]
-        # the normals come from thousands of points per frame, the centres' position along the axis
-        # shifts whenever the image border or an occluder cuts the surface: weigh accordingly
-        tilt = (n @ u - p[7]) * max(p[4], 50.0) * 10.0
-        return np.concatenate([radial, 0.3 * (ax - p[6]), 2.0 * envelope, tilt])
-
-    p0 = np.array([0.0, 0.0, 0.0, 0.0, r0, rho0, h0, k0])
-    sol = least_squares(residuals, p0, loss="soft_l1", f_scale=3.0, max_nfev=300)
-    u, a = unpack(sol.x)
-    res = residuals(sol.x)
-    k = len(x)
-    rms = float(np.sqrt(np.mean(res[:k] ** 2 + res[k:2 * k] ** 2)))
+    u, a, radii, rms = fit_hinge([(x, n)], u0, a0)
     # the axis point closest to the centres' mean (a canonical point on the line)
     a = a + ((mean - a) @ u) * u
-    return RevoluteFit(a, u, float(abs(sol.x[4])), rms, "wide")
+    return RevoluteFit(a, u, radii[0], rms, "wide")
 
 
 def _revolute_bisector(x: np.ndarray, key_step: int) -> RevoluteFit:

@@ -37,6 +37,7 @@ from headrig.modelers.articulated.joints import (
     RevoluteFit,
     estimate_prismatic,
     estimate_revolute,
+    fit_hinge,
     rotation_about,
     select_joint_model,
     signed_angle_about,
@@ -339,37 +340,8 @@ def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.
 
 def _fit_revolute_tracks(tracks: list[Track], u0: np.ndarray, a0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Refine the hinge axis over several movable tracks (shared axis, per-track circle / envelope)."""
-    from scipy.optimize import least_squares
-
-    from headrig.modelers.articulated.joints import orthonormal_basis
-
-    e1, e2 = orthonormal_basis(u0)
-    data = [(t.centres, t.normals) for t in tracks]
-
-    def unpack(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return unit(u0 + q[0] * e1 + q[1] * e2), a0 + q[2] * e1 + q[3] * e2
-
-    def residuals(q: np.ndarray) -> np.ndarray:
-        u, a = unpack(q)
-        out = []
-        for i, (x, n) in enumerate(data):
-            r, rho, h, kappa = q[4 + 4 * i: 8 + 4 * i]
-            rel = x - a
-            ax = rel @ u
-            out.append(np.linalg.norm(rel - np.outer(ax, u), axis=1) - r)
-            out.append(0.3 * (ax - h))
-            out.append(2.0 * (np.einsum("ij,ij->i", n, rel) - rho))
-            out.append((n @ u - kappa) * max(abs(r), 50.0) * 10.0)
-        return np.concatenate(out)
-
-    q0 = [0.0, 0.0, 0.0, 0.0]
-    for x, n in data:
-        rel = x - a0
-        ax = rel @ u0
-        q0 += [float(np.median(np.linalg.norm(rel - np.outer(ax, u0), axis=1))), float(np.median(
-            np.einsum("ij,ij->i", n, rel))), float(np.median(ax)), float(np.median(n @ u0))]
-    sol = least_squares(residuals, np.array(q0), loss="soft_l1", f_scale=3.0, max_nfev=200)
-    return unpack(sol.x)
+    u, a, _, _ = fit_hinge([(t.centres, t.normals) for t in tracks], u0, a0)
+    return u, a
 
 
 def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u: np.ndarray,
