@@ -722,6 +722,33 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
             fine = [c[k] for c, k in zip(fine, keep)]
         part_pts = np.concatenate(fine)
         box = _refit_box(box, part_pts)
+        # the front (the reference surface) outlines the part: whatever moved along beyond it in its
+        # plane — a helper's hand and arm, an operator walking round with the door — is not part
+        ref_pts = []
+        for f in key:
+            j = tracking.matrix[ref.index, f]
+            if j < 0:
+                continue
+            fd = frames[f]
+            rot, tr = _part_transform(joint, u, a, rel_states[f])
+            pts, idx = _grid_points(fd)
+            sel = fd.surfaces.labels.ravel()[idx] == fd.surfaces.surfaces[j].label
+            ref_pts.append(transform_points(pts[sel], rot.T, -rot.T @ tr))
+        if ref_pts:
+            window = _refit_box(box, np.concatenate(ref_pts))
+            q = box.local(part_pts) + (box.axes.T @ (box.centre - window.centre))   # window-centred
+            slack = 10.0 + 0.015 * window.size
+            inside = (np.abs(q[:, 0]) <= window.size[0] / 2 + slack[0]) & (
+                np.abs(q[:, 2]) <= window.size[2] / 2 + slack[2])
+            if inside.sum() >= 50:
+                for f in list(full_pix):
+                    canon, uv = full_pix[f]
+                    qq = window.local(canon)
+                    k = (np.abs(qq[:, 0]) <= window.size[0] / 2 + slack[0]) & (
+                        np.abs(qq[:, 2]) <= window.size[2] / 2 + slack[2])
+                    full_pix[f] = (canon[k], uv[k])
+                part_pts = part_pts[inside]
+                box = _refit_box(box, part_pts)
     t3 = time.perf_counter()
 
     # --- mesh of both sides (front at the canonical pose, inner side at the most open)
