@@ -79,7 +79,7 @@ class ModelingParams:
     box_margin_mm: float = 20.0
     box_inside_fraction: float = 0.8  # a surface with this share of its points inside the box is part
     mesh_key_frames: int = 3
-    mesh_stride_px: int = 4
+    mesh_stride_px: int = 5
     consistency_voxel_mm: float = 15.0   # part points must recur in this voxel in another key frame
     icp_iterations: int = 12
     icp_points: int = 3000
@@ -94,8 +94,23 @@ class FrameData:
     rotation: np.ndarray            # R_out_cam
     translation: np.ndarray         # t_out_cam (mm)
 
+    _grid_cache: tuple[np.ndarray, np.ndarray] | None = None
+    _world: tuple[np.ndarray, np.ndarray] | None = None
+
     def to_out(self, pts: np.ndarray) -> np.ndarray:
         return transform_points(pts, self.rotation, self.translation)
+
+    def world_surfaces(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (n×3) and ellipsoid axes (n×3×3) of this frame's surfaces in the output frame (cached)."""
+        if self._world is None:
+            s = self.surfaces.surfaces
+            if s:
+                centres = self.to_out(np.array([x.centre_mm for x in s]))
+                axes = np.einsum("ij,njk->nik", self.rotation, np.array([x.axes for x in s]))
+            else:
+                centres, axes = np.zeros((0, 3)), np.zeros((0, 3, 3))
+            self._world = (centres, axes)
+        return self._world
 
 
 @dataclass(slots=True)
@@ -173,18 +188,22 @@ class ArticulatedModel:
 def _consistent_axes(axes: np.ndarray) -> np.ndarray:
     """Flip / swap the in-plane ellipsoid axes along a track so consecutive frames agree."""
     out = axes.copy()
+    e1s = out[:, :, 0].copy()
+    ns = out[:, :, 2]
     for i in range(1, len(out)):
-        prev = out[i - 1]
-        cur = out[i]
-        n = cur[:, 2]
-        e1 = cur[:, 0]
+        prev = e1s[i - 1]
+        n = ns[i]
+        e1 = e1s[i]
         # when the in-plane axes are nearly equal, or swapped, carry the previous major axis over
-        p1 = prev[:, 0] - (prev[:, 0] @ n) * n
-        if np.linalg.norm(p1) > 0.3 and abs(p1 @ e1) < 0.7 * np.linalg.norm(p1):
-            e1 = unit(p1)
-        if e1 @ prev[:, 0] < 0:
+        p1 = prev - float(prev @ n) * n
+        norm = float(np.sqrt(p1 @ p1))
+        if norm > 0.3 and abs(float(p1 @ e1)) < 0.7 * norm:
+            e1 = p1 / norm
+        if float(e1 @ prev) < 0:
             e1 = -e1
-        out[i] = np.stack([e1, np.cross(n, e1), n], axis=1)
+        e1s[i] = e1
+    out[:, :, 0] = e1s
+    out[:, :, 1] = np.cross(ns, e1s)
     return out
 
 
@@ -193,9 +212,8 @@ def build_tracks(frames: list[FrameData], tracking: TrackingResult) -> list[Trac
     for k in range(tracking.n_tracks):
         fs = tracking.frames_of(k)
         surfs = [frames[f].surfaces.surfaces[tracking.matrix[k, f]] for f in fs]
-        rot = [frames[f].rotation for f in fs]
-        centres = np.array([frames[f].to_out(s.centre_mm[None])[0] for f, s in zip(fs, surfs)])
-        axes = _consistent_axes(np.array([r @ s.axes for r, s in zip(rot, surfs)]))
+        centres = np.array([frames[f].world_surfaces()[0][tracking.matrix[k, f]] for f in fs])
+        axes = _consistent_axes(np.array([frames[f].world_surfaces()[1][tracking.matrix[k, f]] for f in fs]))
         # the ellipsoid's minor axis: the plane normal, unbiased at oblique views (the mean of the pixel
         # normals tilts towards the camera by a few degrees there)
         normals = axes[:, :, 2].copy()
@@ -388,7 +406,13 @@ def _part_transform(joint: str, u: np.ndarray, a: np.ndarray, ds: float) -> tupl
 
 
 def _grid_points(fd: FrameData) -> tuple[np.ndarray, np.ndarray]:
-    """World points of every measured grid pixel of a frame, and their flat grid indices."""
+    """World points of every measured grid pixel of a frame, and their flat grid indices (cached)."""
+    if fd._grid_cache is None:
+        fd._grid_cache = _compute_grid_points(fd)
+    return fd._grid_cache
+
+
+def _compute_grid_points(fd: FrameData) -> tuple[np.ndarray, np.ndarray]:
     fs = fd.surfaces
     intr = fs.intrinsics
     step = fs.step
@@ -429,13 +453,18 @@ def npca_box(points: np.ndarray, normals: np.ndarray, weights: np.ndarray, front
         along = cand[0] if cand else unit(np.cross(front, [1.0, 0.0, 0.0]))
     across = np.cross(front, along)
     axes = np.stack([across, front, along], axis=1)
-    q = transform_points(points, axes.T)
+    q = transform_points(_extent_sample(points), axes.T)
     lo_hi = np.array([_robust_extent(q[:, k]) for k in range(3)])
     return Box(axes @ lo_hi.mean(axis=1), axes, lo_hi[:, 1] - lo_hi[:, 0])
 
 
+def _extent_sample(points: np.ndarray, cap: int = 40_000) -> np.ndarray:
+    """Every k-th point, at most ``cap``: outer percentiles of 40 000 points are as good as of all."""
+    return points if len(points) <= cap else points[:: int(np.ceil(len(points) / cap))]
+
+
 def _refit_box(box: Box, points: np.ndarray) -> Box:
-    q = transform_points(points, box.axes.T)
+    q = transform_points(_extent_sample(points), box.axes.T)
     lo_hi = np.array([_robust_extent(q[:, k]) for k in range(3)])
     return Box(box.axes @ lo_hi.mean(axis=1), box.axes, lo_hi[:, 1] - lo_hi[:, 0])
 
@@ -536,13 +565,9 @@ def track_frames(frames: list[FrameData], match: MatchParams) -> TrackingResult:
     centres, normals = [], []
     for fd in frames:
         describe(fd.surfaces.surfaces, match)
-        s = fd.surfaces.surfaces
-        if s:
-            centres.append(fd.to_out(np.array([x.centre_mm for x in s])))
-            normals.append(np.array([x.normal for x in s]) @ fd.rotation.T)
-        else:
-            centres.append(np.zeros((0, 3)))
-            normals.append(np.zeros((0, 3)))
+        c, ax = fd.world_surfaces()
+        centres.append(c)
+        normals.append(ax[:, :, 2])
     return track_surfaces([fd.surfaces.surfaces for fd in frames], match, centres, normals)
 
 
@@ -554,6 +579,14 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     guess (a camera frame), in which case it names width and height but does not orient the box.
     """
     t0 = time.perf_counter()
+    ticks: dict[str, float] = {}
+    last = [t0]
+
+    def _tick(name: str) -> None:
+        now = time.perf_counter()
+        ticks[name] = (now - last[0]) * 1e3
+        last[0] = now
+
     rng = np.random.default_rng(seed)
     n_frames = len(frames)
     tracks = build_tracks(frames, tracking)
@@ -637,6 +670,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
                 out[frames[frame].surfaces.surfaces[col[tid]].label] = True
         return out
 
+    _tick("gather")
     pts_all, nrm_all, w_all = [], [], []
     for f in key:
         fd = frames[f]
@@ -663,42 +697,45 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     box = npca_box(part_pts, np.concatenate(nrm_all), np.concatenate(w_all), ref_front,
                    u if joint == "revolute" else None, up if gravity_up else None)
 
-    # --- surfaces mostly inside the box are part of it too (IV-C)
+    _tick("npca")
+    # --- surfaces mostly inside the box are part of it too (IV-C); tracked ones become movable, untracked
+    # ones (seen too briefly to be tracked) join the part in their key frame
     margin = p.box_margin_mm + 0.03 * box.size
+    shares: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for f in key:
         fd = frames[f]
         rot, tr = _part_transform(joint, u, a, rel_states[f])
         pts, idx = _grid_points(fd)
         lab = fd.surfaces.labels.ravel()[idx]
         inside = box.contains(transform_points(pts, rot.T, -rot.T @ tr), margin)
+        n_lab = len(fd.surfaces.surfaces) + 1
+        cnt_in = np.bincount(lab[inside], minlength=n_lab)[:n_lab]
+        cnt = np.bincount(lab, minlength=n_lab)[:n_lab]
+        mostly = (cnt_in >= 10) & (cnt_in >= p.box_inside_fraction * np.maximum(cnt, 1))
+        shares[f] = (mostly, lab)
         col = tracking.matrix[:, f]
         for tid in np.flatnonzero(col >= 0):
             if tid in movable_ids or tracks[tid].label in (OTHER, BACKGROUND):
                 continue
-            mask = lab == fd.surfaces.surfaces[col[tid]].label
-            if mask.sum() >= 10 and inside[mask].mean() >= p.box_inside_fraction:
+            if mostly[fd.surfaces.surfaces[col[tid]].label]:
                 tracks[tid].label = MOVABLE
                 movable_ids.add(int(tid))
-    # untracked surfaces of a key frame (seen too briefly to be tracked) inside the box count too
     part_labels: dict[int, np.ndarray] = {}
+    all_tracks = set(range(len(tracks)))
     for f in key:
-        fd = frames[f]
-        rot, tr = _part_transform(joint, u, a, rel_states[f])
-        pts, idx = _grid_points(fd)
-        lab = fd.surfaces.labels.ravel()[idx]
-        inside = box.contains(transform_points(pts, rot.T, -rot.T @ tr), margin)
+        mostly, _ = shares[f]
         wanted = labels_in(f, movable_ids)
-        tracked = labels_in(f, set(range(len(tracks))))
-        n_lab = len(wanted)
-        cnt_in = np.bincount(lab[inside], minlength=n_lab)[:n_lab]
-        cnt = np.maximum(np.bincount(lab, minlength=n_lab)[:n_lab], 1)
-        wanted |= (~tracked) & (cnt_in / cnt >= p.box_inside_fraction) & (cnt_in >= 10)
+        tracked = labels_in(f, all_tracks)
+        n = min(len(wanted), len(mostly))
+        wanted[:n] |= (~tracked[:n]) & mostly[:n]
         wanted[0] = False
         part_labels[f] = wanted
+    _tick("promote")
     # --- drawers: multi-view ICP of the key-frame clouds refines the travel
     if joint == "prismatic" and len(key) >= 3:
         u, rel_states = _refine_prismatic(frames, key, box, u, rel_states, tb, p, margin, part_labels)
 
+    _tick("icp")
     # --- full-resolution extents from the key frames
     fine = []
     full_pix: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -712,6 +749,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
             full_pix[f] = (canon, uv)
             fine.append(canon)
     if fine:
+        _tick("fullres")
         # the part is rigid: its points coincide in the canonical pose from every key frame, while
         # background pixels that slipped into a surface label land somewhere else in each
         if len(fine) >= 3:
@@ -720,6 +758,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
                 canon, uv = full_pix[f]
                 full_pix[f] = (canon[k], uv[k])
             fine = [c[k] for c, k in zip(fine, keep)]
+        _tick("voxels")
         part_pts = np.concatenate(fine)
         box = _refit_box(box, part_pts)
         # the front (the reference surface) outlines the part: whatever moved along beyond it in its
@@ -749,6 +788,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
                     full_pix[f] = (canon[k], uv[k])
                 part_pts = part_pts[inside]
                 box = _refit_box(box, part_pts)
+    _tick("outline")
     t3 = time.perf_counter()
 
     # --- mesh of both sides (front at the canonical pose, inner side at the most open)
@@ -797,7 +837,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         model.mesh_vertices = np.concatenate(verts)
         model.mesh_faces = np.concatenate(faces)
     model.timings_ms = {"classify": (t1 - t0) * 1e3, "joint": (t2 - t1) * 1e3, "box": (t3 - t2) * 1e3,
-                        "mesh": (t4 - t3) * 1e3}
+                        "mesh": (t4 - t3) * 1e3, **{f"step_{k}": v for k, v in ticks.items()}}
     return model
 
 
