@@ -43,7 +43,13 @@ def run(argv: list[str]) -> dict[str, Any]:
     """Benchmark entry for ``headrig bench articulated [--frames N] [--repeats N] [--kind revolute|prismatic]``."""
     from headrig.modelers.articulated.correspondence import MatchParams, assign, describe, similarity_matrix
     from headrig.modelers.articulated.joints import axis_angle_error_deg, line_distance
-    from headrig.modelers.articulated.model import FrameData, ModelingParams, describe_model, model_part, track_frames
+    from headrig.modelers.articulated.model import (
+        FrameData,
+        ModelingParams,
+        describe_model,
+        model_part,
+        track_frames,
+    )
     from headrig.modelers.articulated.surfaces import RayGrid, SegmentationParams, extract_surfaces
     from headrig.modelers.articulated.testscene import SceneSpec, render_sequence
 

@@ -21,6 +21,7 @@ a real arc to win (a circle through a straight track only buys a tiny residual f
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -206,7 +207,7 @@ def fit_hinge(surfaces: list[tuple[np.ndarray, np.ndarray]], u0: np.ndarray, a0:
 
     def groups(q: np.ndarray) -> list[np.ndarray]:
         u, a = unpack(q)
-        out = [[], [], [], []]
+        out: list[list[np.ndarray]] = [[], [], [], []]
         for i, (x, n) in enumerate(surfaces):
             r, rho, h, kappa = q[4 + 4 * i: 8 + 4 * i]
             rel = x - a
@@ -217,7 +218,7 @@ def fit_hinge(surfaces: list[tuple[np.ndarray, np.ndarray]], u0: np.ndarray, a0:
             out[3].append(n @ u - kappa)
         return [np.concatenate(g) for g in out]
 
-    def make_residuals(weights: np.ndarray):  # type: ignore[no-untyped-def]
+    def make_residuals(weights: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         def residuals(q: np.ndarray) -> np.ndarray:
             return np.concatenate([w * g for w, g in zip(weights, groups(q))])
         return residuals

@@ -30,8 +30,8 @@ from scipy.spatial import Delaunay, cKDTree
 from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 
-from headrig.modelers.articulated.geometry import project_on, transform_points
 from headrig.modelers.articulated.correspondence import MatchParams, TrackingResult, describe, track_surfaces
+from headrig.modelers.articulated.geometry import transform_points
 from headrig.modelers.articulated.joints import (
     ModelChoice,
     RevoluteFit,
@@ -380,8 +380,9 @@ def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u:
     for t in tracks:
         if t.label != MOVABLE or t.index == ref.index or not trusted(t):
             continue
-        if joint == "revolute" and np.degrees(np.arccos(min(1.0, abs(float(np.mean(t.normals, 0) @ u))
-                                                       / max(np.linalg.norm(np.mean(t.normals, 0)), 1e-9)))) < 30:
+        mean_n = np.mean(t.normals, 0)
+        along = abs(float(mean_n @ u)) / max(float(np.linalg.norm(mean_n)), 1e-9)
+        if joint == "revolute" and along > np.cos(np.radians(30.0)):
             continue    # a normal nearly along the axis does not show the rotation
         r = raw(t)
         common = np.intersect1d(t.frames, ref.frames)
@@ -417,7 +418,7 @@ def _compute_grid_points(fd: FrameData) -> tuple[np.ndarray, np.ndarray]:
     intr = fs.intrinsics
     step = fs.step
     z = np.asarray(fd.depth_mm[::step, ::step], np.float32)
-    h, w = z.shape
+    _h, w = z.shape
     idx = np.flatnonzero((z > 0).ravel() & np.isfinite(z).ravel())
     zz = z.ravel()[idx].astype(np.float64)
     u = (idx % w) * step
@@ -714,7 +715,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         mostly = (cnt_in >= 10) & (cnt_in >= p.box_inside_fraction * np.maximum(cnt, 1))
         shares[f] = (mostly, lab)
         col = tracking.matrix[:, f]
-        for tid in np.flatnonzero(col >= 0):
+        for tid_ in np.flatnonzero(col >= 0):
+            tid = int(tid_)
             if tid in movable_ids or tracks[tid].label in (OTHER, BACKGROUND):
                 continue
             if mostly[fd.surfaces.surfaces[col[tid]].label]:

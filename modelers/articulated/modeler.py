@@ -31,9 +31,15 @@ from headrig.modelers.articulated.model import (
     model_part,
     track_frames,
 )
-from headrig.modelers.articulated.surfaces import FrameSurfaces, Intrinsics, RayGrid, SegmentationParams, extract_surfaces
+from headrig.modelers.articulated.surfaces import (
+    FrameSurfaces,
+    Intrinsics,
+    RayGrid,
+    SegmentationParams,
+    extract_surfaces,
+)
 from headrig.modelers.articulated.urdf import build_urdf
-from headrig.modelers.base import Mesh, ModelingContext, Modeler, ModelOutput, TopView
+from headrig.modelers.base import Mesh, Modeler, ModelingContext, ModelOutput, TopView
 
 WORLD = "world"
 _OPTION_KEYS = {"revolute_method", "key_frames", "depth_noise_mm", "angle_threshold_deg", "step", "max_frames"}

@@ -308,8 +308,8 @@ class _Scene:
                 sub = [a[y0:y1, x0:x1].reshape(-1).copy() for a in (img_depth, img_ids, img_cos)]
                 _hit_cylinder(t_wc, dd, shoulder, hand, 45.0, OBJ_ARM, sub[0], sub[1], sub[2])
                 _hit_sphere(t_wc, dd, hand, 55.0, OBJ_ARM, sub[0], sub[1], sub[2])
-                for a, b in zip((img_depth, img_ids, img_cos), sub):
-                    a[y0:y1, x0:x1] = b.reshape(y1 - y0, x1 - x0)
+                for dst, src in zip((img_depth, img_ids, img_cos), sub):
+                    dst[y0:y1, x0:x1] = src.reshape(y1 - y0, x1 - x0)
         # t is the optical depth because the camera-frame ray has z = 1
         z = depth.reshape(h, w)
         ids = ids.reshape(h, w)

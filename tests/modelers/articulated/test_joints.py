@@ -55,7 +55,7 @@ def test_paper_bisector_mode_is_exact_without_noise_and_degrades_with_it():
     assert line_distance(exact.axis_point, exact.axis_dir, point, axis) < 0.1
     errors = []
     for seed in range(10):
-        c, n, p, a = door_track(seed, 5.0)
+        c, n, _p, a = door_track(seed, 5.0)
         errors.append(axis_angle_error_deg(estimate_revolute(c, n, "bisector").axis_dir, a))
     wide = [axis_angle_error_deg(estimate_revolute(*door_track(s, 5.0)[:2], "wide").axis_dir, door_track(s, 5.0)[3])
             for s in range(10)]

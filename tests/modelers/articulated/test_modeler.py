@@ -97,7 +97,7 @@ def test_arm_is_segmented_somewhere_and_never_movable():
 
 
 def test_result_keys_urdf_mesh_and_markers():
-    seq, modeler, outputs = modeled("fridge-left")
+    _seq, _modeler, outputs = modeled("fridge-left")
     out = outputs[0]
     r = out.result.to_json_dict()
     for key in ("mode", "joint", "axis_point_mm", "axis_dir", "range_deg", "part_size_mm", "movable_surfaces"):
@@ -129,7 +129,7 @@ def test_result_keys_urdf_mesh_and_markers():
 
 
 def test_drawer_urdf_is_prismatic_in_metres():
-    seq, _, outputs = modeled("drawer-small")
+    _seq, _, outputs = modeled("drawer-small")
     out = outputs[0]
     root = ET.fromstring(out.extra_files["part.urdf"])
     (joint,) = root.findall("joint")
