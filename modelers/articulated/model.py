@@ -79,10 +79,12 @@ class ModelingParams:
     box_margin_mm: float = 20.0
     box_inside_fraction: float = 0.8  # a surface with this share of its points inside the box is part
     mesh_key_frames: int = 3
+    fine_key_frames: int = 6          # key frames whose every pixel measures the final box
     mesh_stride_px: int = 5
     consistency_voxel_mm: float = 15.0   # part points must recur in this voxel in another key frame
-    icp_iterations: int = 12
-    icp_points: int = 3000
+    icp_iterations: int = 8
+    icp_views: int = 6
+    icp_points: int = 1500
 
 
 @dataclass(slots=True, eq=False)
@@ -693,8 +695,12 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         model.ok = False
         model.reason = "the movable surfaces left too few points in the key frames to build the part box"
         return model
-    ref_front = unit(np.mean([_part_transform(joint, u, a, rel_states[f])[0].T @ ref.normals[ref.at(f)]
-                              for f in ref.frames[:: max(1, len(ref.frames) // 20)]], axis=0))
+    sample = ref.frames[:: max(1, len(ref.frames) // 20)]
+    if joint == "revolute":
+        back = Rotation.from_rotvec(-np.outer(rel_states[sample], u)).apply(ref.normals[[ref.at(f) for f in sample]])
+    else:
+        back = ref.normals[[ref.at(f) for f in sample]]
+    ref_front = unit(np.mean(back, axis=0))
     box = npca_box(part_pts, np.concatenate(nrm_all), np.concatenate(w_all), ref_front,
                    u if joint == "revolute" else None, up if gravity_up else None)
 
@@ -735,15 +741,22 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     _tick("promote")
     # --- drawers: multi-view ICP of the key-frame clouds refines the travel
     if joint == "prismatic" and len(key) >= 3:
-        u, rel_states = _refine_prismatic(frames, key, box, u, rel_states, tb, p, margin, part_labels)
+        # the registered poses bring the key-frame clouds together; the travel itself stays the planes'
+        # (the front's offset is measured by thousands of points in every frame)
+        u, pose_states = _refine_prismatic(frames, key, box, u, rel_states, tb, p, margin, part_labels)
+    else:
+        pose_states = rel_states
 
     _tick("icp")
-    # --- full-resolution extents from the key frames
+    # --- full-resolution extents from six of the key frames, spread over the range (the mesh's among them)
+    mesh_frames = [key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, p.mesh_key_frames).round())]
+    fine_keys = sorted({key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, p.fine_key_frames).round())}
+                       | set(mesh_frames))
     fine = []
     full_pix: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    for f in key:
+    for f in fine_keys:
         fd = frames[f]
-        rot, tr = _part_transform(joint, u, a, rel_states[f])
+        rot, tr = _part_transform(joint, u, a, pose_states[f])
         box_f = Box(rot @ box.centre + tr, rot @ box.axes, box.size)
         pts, uv = _full_res_points(fd, box_f, margin, ~_label_table(fd, part_labels[f]))
         if len(pts):
@@ -756,7 +769,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         # background pixels that slipped into a surface label land somewhere else in each
         if len(fine) >= 3:
             keep = _consistent_voxels(fine, p.consistency_voxel_mm)
-            for f, k in zip([f for f in key if f in full_pix], keep):
+            for f, k in zip([f for f in fine_keys if f in full_pix], keep):
                 canon, uv = full_pix[f]
                 full_pix[f] = (canon[k], uv[k])
             fine = [c[k] for c, k in zip(fine, keep)]
@@ -771,7 +784,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
             if j < 0:
                 continue
             fd = frames[f]
-            rot, tr = _part_transform(joint, u, a, rel_states[f])
+            rot, tr = _part_transform(joint, u, a, pose_states[f])
             pts, idx = _grid_points(fd)
             sel = fd.surfaces.labels.ravel()[idx] == fd.surfaces.surfaces[j].label
             ref_pts.append(transform_points(pts[sel], rot.T, -rot.T @ tr))
@@ -794,7 +807,6 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     t3 = time.perf_counter()
 
     # --- mesh of both sides (front at the canonical pose, inner side at the most open)
-    mesh_frames = [key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, p.mesh_key_frames).round())]
     verts, faces = [], []
     base = 0
     for f in mesh_frames:
@@ -875,6 +887,8 @@ def _refine_prismatic(frames: list[FrameData], key: list[int], box: Box, u: np.n
     registered translations refine the drawer's travel."""
     rng = np.random.default_rng(1)
     clouds: dict[int, np.ndarray] = {}
+    # views spread over the travel: more of them add time, not information
+    key = [key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, min(len(key), p.icp_views)).round())]
     for f in key:
         pts, idx = _grid_points(frames[f])
         canon = pts - u * rel_states[f]

@@ -21,7 +21,7 @@ DOORS = {
                                travel=85.0, seed=2, frames=50),
     "tall-close-sway": SceneSpec(part_size_mm=(720.0, 60.0, 1350.0), part_bottom_mm=150.0,
                                  body_size_mm=(780.0, 700.0, 1800.0), camera_mm=(200.0, -1500.0, 1500.0),
-                                 travel=100.0, hinge="right", head_sway_mm=40.0, seed=3, frames=50),
+                                 travel=100.0, hinge="right", head_sway_mm=40.0, seed=3, frames=40),
 }
 DRAWERS = {
     "drawer-small": SceneSpec(kind="prismatic", part_size_mm=(400.0, 25.0, 200.0), part_bottom_mm=500.0,
