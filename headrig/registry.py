@@ -21,6 +21,9 @@ if TYPE_CHECKING:
 #: device kind -> Device subclass (see headrig.device.Device)
 DEVICE_KINDS: dict[str, str] = {
     "pattern": "headrig.testsource:PatternDevice",
+    "urg": "headrig.drivers.urg.driver:UrgDevice",
+    "imu": "headrig.drivers.imu.device:ImuDevice",
+    "remote": "headrig.drivers.remote.device:RemoteDevice",
     "stereo": "headrig.drivers.stereo.device:StereoDevice",
 }
 
@@ -33,17 +36,26 @@ COMMANDS: dict[str, str] = {
     "bench": "headrig.cli.bench",
     "decode": "headrig.cli.decode",
     "batch": "headrig.cli.batch",
+    "capture": "headrig.capture",
     "calibrate": "headrig.cli.calibrate",
     "simulate": "headrig.sim.cli_simulate",
     "demo": "headrig.sim.cli_demo",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
-DECODERS: dict[str, str] = {}
+DECODERS: dict[str, str] = {
+    "urg": "headrig.drivers.urg.decode:decode_file",
+    "xsens": "headrig.drivers.imu.cli:decode_xsens",
+    "witmotion": "headrig.drivers.imu.cli:decode_witmotion",
+    "evdev": "headrig.drivers.remote.cli:decode_evdev",
+    "evdev32": "headrig.drivers.remote.cli:decode_evdev32",
+}
 
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "urg": "headrig.drivers.urg.bench:run",
+    "imu": "headrig.benchmarks.imu:run",
     "stereo": "headrig.benchmarks.stereo:run",
     "sim": "headrig.sim.bench:run",
     "articulated": "headrig.benchmarks.articulated:run",
@@ -57,11 +69,15 @@ MODELERS: dict[str, str] = {
 #: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
 #: order: name -> module with ``add_arguments(parser)`` and ``create(args) -> Stage | None`` (None = not
 #: asked for). A stage is what headrig.pipeline.Pipeline runs (``handle(envelope, emit)``, ``close(emit)``).
-REPLAY_STAGES: dict[str, str] = {}
+REPLAY_STAGES: dict[str, str] = {
+    "modes": "headrig.modes",
+}
 
 #: stages the daemon (`headrig run`) runs live on the bus: name -> callable(rig: RigConfig) returning
 #: None (not configured) or (stage, input message types); each runs as a headrig.pipeline.BusStage.
-LIVE_STAGES: dict[str, str] = {}
+LIVE_STAGES: dict[str, str] = {
+    "modes": "headrig.modes:live_stage",
+}
 
 _GROUPS = {
     "headrig.devices": DEVICE_KINDS,
