@@ -45,6 +45,15 @@ WORLD = "world"
 _OPTION_KEYS = {"revolute_method", "key_frames", "depth_noise_mm", "angle_threshold_deg", "step", "max_frames"}
 
 
+def _footprint(corners: np.ndarray, plan: list[int]) -> np.ndarray:
+    """Closed outline (convex hull) of box corners projected onto two coordinates."""
+    import cv2
+
+    q = corners[:, plan].astype(np.float32)
+    hull = cv2.convexHull(q).reshape(-1, 2).astype(np.float64)
+    return np.vstack([hull, hull[:1]])
+
+
 class ArticulatedModeler(Modeler):
     """Movable part (door / drawer) of furniture from time-series surface correspondence."""
 
@@ -211,10 +220,18 @@ class ArticulatedModeler(Modeler):
         pts = model.part_points
         if len(pts) > 4000:
             pts = pts[np.linspace(0, len(pts) - 1, 4000).astype(int)]
+        # top view: the part closed and at its most open observed pose, and the axis
+        plan = [0, 1] if frame == WORLD else [0, 2]
         corners = box.corners()
-        footprint = corners[[0, 2, 6, 4, 0]][:, :2] if frame == WORLD else corners[[0, 1, 5, 4, 0]][:, [0, 2]]
-        top = TopView(f"articulated part ({model.joint})", pts[:, :2] if frame == WORLD else pts[:, [0, 2]],
-                      (footprint,), ((float(a[0]), float(a[1] if frame == WORLD else a[2]), "axis"),))
+        if model.joint == "revolute":
+            rot = Rotation.from_rotvec(u * np.radians(model.state_max)).as_matrix()
+            opened = (corners - a) @ rot.T + a
+        else:
+            opened = corners + u * model.state_max
+        outlines = tuple(_footprint(c, plan) for c in (corners, opened))
+        top = TopView(f"articulated part ({model.joint}, {model.range_value:.0f}"
+                      f"{' deg' if model.joint == 'revolute' else ' mm'})", pts[:, plan], outlines,
+                      ((float(a[plan[0]]), float(a[plan[1]]), "axis"),))
         urdf = build_urdf("articulated_part", model.joint, a, u, model.state_min, model.state_max, box.centre,
                           box.axes, box.size, frame)
         return ModelOutput(ModelResult(stamp, self.mode, True, result), markers, meshes, top, {"part.urdf": urdf})
