@@ -31,7 +31,7 @@ from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 
 from headrig.modelers.articulated.correspondence import MatchParams, TrackingResult, describe, track_surfaces
-from headrig.modelers.articulated.geometry import transform_points
+from headrig.modelers.articulated.geometry import project_on, transform_points
 from headrig.modelers.articulated.joints import (
     ModelChoice,
     RevoluteFit,
@@ -768,7 +768,15 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         # the part is rigid: its points coincide in the canonical pose from every key frame, while
         # background pixels that slipped into a surface label land somewhere else in each
         if len(fine) >= 3:
-            keep = _consistent_voxels(fine, p.consistency_voxel_mm)
+            near = None
+            if joint == "revolute":
+                near = []
+                for c in fine:
+                    rel = c - a
+                    radial = rel - np.outer(project_on(rel, u), u)
+                    near.append(np.einsum("ij,ij->i", radial, radial) < (4 * p.consistency_voxel_mm) ** 2)
+            keep = _consistent_voxels(fine, [float(pose_states[f]) for f in fine_keys if f in full_pix],
+                                      p.consistency_voxel_mm, near)
             for f, k in zip([f for f in fine_keys if f in full_pix], keep):
                 canon, uv = full_pix[f]
                 full_pix[f] = (canon[k], uv[k])
@@ -778,16 +786,16 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         box = _refit_box(box, part_pts)
         # the front (the reference surface) outlines the part: whatever moved along beyond it in its
         # plane — a helper's hand and arm, an operator walking round with the door — is not part
+        # (its pixels that recur in other key frames: a closed front merged with the body's face
+        # around it leaves the body behind here)
         ref_pts = []
-        for f in key:
+        for f in full_pix:
             j = tracking.matrix[ref.index, f]
             if j < 0:
                 continue
-            fd = frames[f]
-            rot, tr = _part_transform(joint, u, a, pose_states[f])
-            pts, idx = _grid_points(fd)
-            sel = fd.surfaces.labels.ravel()[idx] == fd.surfaces.surfaces[j].label
-            ref_pts.append(transform_points(pts[sel], rot.T, -rot.T @ tr))
+            canon, uv = full_pix[f]
+            sel = _grid_labels_at(frames[f], uv) == frames[f].surfaces.surfaces[j].label
+            ref_pts.append(canon[sel])
         if ref_pts:
             window = _refit_box(box, np.concatenate(ref_pts))
             q = box.local(part_pts) + (box.axes.T @ (box.centre - window.centre))   # window-centred
@@ -855,21 +863,42 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     return model
 
 
+def _grid_labels_at(fd: FrameData, uv: np.ndarray) -> np.ndarray:
+    """The surface label of the grid pixel nearest to each full-resolution pixel (u, v)."""
+    step = fd.surfaces.step
+    lab = fd.surfaces.labels
+    gy = np.minimum((uv[:, 1] + step // 2) // step, lab.shape[0] - 1)
+    gx = np.minimum((uv[:, 0] + step // 2) // step, lab.shape[1] - 1)
+    return lab[gy, gx]
+
+
 def _trusted(t: Track, p: ModelingParams) -> bool:
     """A movable track whose normals and centres can carry the joint (long, large and planar)."""
     return len(t.frames) >= 8 and t.planarity <= p.max_planarity and t.f_area >= 0.5 * p.c_area_mm2
 
 
-def _consistent_voxels(clouds: list[np.ndarray], voxel_mm: float) -> list[np.ndarray]:
-    """Per cloud, the points whose voxel is also occupied in at least one other cloud."""
+def _consistent_voxels(clouds: list[np.ndarray], states: list[float], voxel_mm: float,
+                       near_axis: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Per cloud, the points whose voxel is also occupied in another cloud. Points near a hinge axis
+    (``near_axis`` masks) must recur in a cloud of a clearly different joint state (half the observed
+    range away): there, background barely moves between close states and would pass."""
     keys = []
     for c in clouds:
         v = np.floor(c / voxel_mm).astype(np.int64)
         keys.append((v[:, 0] * 1_000_003 + v[:, 1]) * 1_000_033 + v[:, 2])
     uniq = [np.unique(k) for k in keys]
-    allk, counts = np.unique(np.concatenate(uniq), return_counts=True)
-    shared = allk[counts >= 2]
-    return [np.isin(k, shared) for k in keys]
+    st = np.asarray(states, float)
+    span = float(np.ptp(st)) if len(st) else 0.0
+    out = []
+    for i, k in enumerate(keys):
+        others = [j for j in range(len(keys)) if j != i]
+        keep = np.isin(k, np.unique(np.concatenate([uniq[j] for j in others])))
+        if near_axis is not None and near_axis[i].any():
+            far = [j for j in others if abs(st[j] - st[i]) >= 0.5 * span] or others
+            near = near_axis[i]
+            keep[near] = np.isin(k[near], np.unique(np.concatenate([uniq[j] for j in far])))
+        out.append(keep)
+    return out
 
 
 def _label_table(fd: FrameData, wanted: np.ndarray) -> np.ndarray:
