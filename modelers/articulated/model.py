@@ -654,6 +654,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         plane_states = pfit.states_mm
         model.fit_rms_mm = pfit.rms_mm
     states = _track_states(tracks, ref, n_frames, joint, u, a, plane_states, p)
+    if joint == "prismatic":
+        _extend_prismatic_states(frames, ref, states, u, unit(ref.normals.mean(0)))
     known = np.flatnonzero(np.isfinite(states))
     # canonical pose: the most closed observed state
     tb = int(known[np.argmin(states[known])])
@@ -861,6 +863,57 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     model.timings_ms = {"classify": (t1 - t0) * 1e3, "joint": (t2 - t1) * 1e3, "box": (t3 - t2) * 1e3,
                         "mesh": (t4 - t3) * 1e3, **{f"step_{k}": v for k, v in ticks.items()}}
     return model
+
+
+def _extend_prismatic_states(frames: list[FrameData], ref: Track, states: np.ndarray, u: np.ndarray,
+                             normal: np.ndarray, max_step_mm: float = 60.0, max_spread_mm: float = 15.0) -> None:
+    """Follow the front back to the frames before its track began (in place).
+
+    A drawer front nearly flush with the cabinet merges with the cabinet's face while closed, so its
+    track starts only once it stood out. Its interior points, moved along the slide, are projected into
+    each earlier frame; the measured depths there give the front plane's offset, hence the state, frame
+    by frame backwards until the points stop agreeing (occlusion, or the front left them).
+    """
+    cos = float(normal @ u)
+    if abs(cos) < 0.5:
+        return
+    f0 = int(ref.frames[0])
+    s0 = states[f0]
+    if f0 == 0 or not np.isfinite(s0):
+        return
+    pts = frames[f0].to_out(ref.surfaces[0].sample_mm)
+    q = (pts - ref.centres[0]) @ ref.axes[0][:, :2]
+    lim = 0.7 * np.max(np.abs(q), axis=0)
+    pts = pts[np.all(np.abs(q) <= lim, axis=1)]
+    if len(pts) < 20:
+        return
+    s_cur = float(s0)
+    for f in range(f0 - 1, -1, -1):
+        fd = frames[f]
+        intr = fd.surfaces.intrinsics
+        moved = pts + (s_cur - s0) * u
+        cam = transform_points(moved, fd.rotation.T, -fd.rotation.T @ fd.translation)
+        front = cam[:, 2] > 1.0
+        uu = np.round(intr.fx * cam[:, 0] / np.maximum(cam[:, 2], 1.0) + intr.cx).astype(int)
+        vv = np.round(intr.fy * cam[:, 1] / np.maximum(cam[:, 2], 1.0) + intr.cy).astype(int)
+        ok = front & (uu >= 0) & (uu < intr.width) & (vv >= 0) & (vv < intr.height)
+        if ok.sum() < 0.3 * len(pts):
+            break
+        zm = np.asarray(fd.depth_mm[vv[ok], uu[ok]], np.float64)
+        good = (zm > 0) & np.isfinite(zm)
+        if good.sum() < 0.3 * len(pts):
+            break
+        ray = np.stack([(uu[ok][good] - intr.cx) / intr.fx, (vv[ok][good] - intr.cy) / intr.fy,
+                        np.ones(int(good.sum()))], axis=1) * zm[good][:, None]
+        seen = fd.to_out(ray)
+        d = project_on(seen - moved[ok][good], normal)
+        med = float(np.median(d))
+        spread = float(1.4826 * np.median(np.abs(d - med)))
+        step = med / cos
+        if spread > max_spread_mm or abs(step) > max_step_mm:
+            break
+        s_cur += step
+        states[f] = s_cur
 
 
 def _grid_labels_at(fd: FrameData, uv: np.ndarray) -> np.ndarray:

@@ -30,6 +30,11 @@ DRAWERS = {
     "drawer-wide-side": SceneSpec(kind="prismatic", part_size_mm=(600.0, 35.0, 300.0), part_bottom_mm=800.0,
                                   body_size_mm=(700.0, 650.0, 1300.0), travel=400.0,
                                   camera_mm=(450.0, -1900.0, 1600.0), seed=5, frames=50),
+    # a thin front nearly flush with the cabinet: merged with the cabinet's face while closed, its track
+    # starts late and is followed back to the closed pose
+    "drawer-flush-thin": SceneSpec(kind="prismatic", part_size_mm=(410.0, 33.0, 168.0), part_bottom_mm=575.0,
+                                   body_size_mm=(560.0, 630.0, 1095.0), travel=211.0,
+                                   camera_mm=(45.0, -1765.0, 1320.0), seed=22, frames=50),
 }
 _CACHE: dict[str, tuple] = {}
 
