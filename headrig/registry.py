@@ -58,10 +58,13 @@ BENCHES: dict[str, str] = {
     "imu": "headrig.benchmarks.imu:run",
     "stereo": "headrig.benchmarks.stereo:run",
     "sim": "headrig.sim.bench:run",
+    "articulated": "headrig.benchmarks.articulated:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
-MODELERS: dict[str, str] = {}
+MODELERS: dict[str, str] = {
+    "articulated": "headrig.modelers.articulated:ArticulatedModeler",
+}
 
 #: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
 #: order: name -> module with ``add_arguments(parser)`` and ``create(args) -> Stage | None`` (None = not
