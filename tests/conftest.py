@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+import headrig  # noqa: F401  (imported before any numpy: it pins BLAS to one thread)
+
 REPO = Path(__file__).resolve().parent.parent
 
 from shared_paths import SHARED_DATA  # noqa: E402
