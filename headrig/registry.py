@@ -72,6 +72,7 @@ MODELERS: dict[str, str] = {
 #: asked for). A stage is what headrig.pipeline.Pipeline runs (``handle(envelope, emit)``, ``close(emit)``).
 REPLAY_STAGES: dict[str, str] = {
     "modes": "headrig.modes",
+    "ground_truth_poses": "headrig.sim.gt_poses",
 }
 
 #: stages the daemon (`headrig run`) runs live on the bus: name -> callable(rig: RigConfig) returning

@@ -24,6 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="depth camera mode for the articulated part (a Kinect streams both; default qvga)")
     p.add_argument("--seed", type=int, default=None, help="noise and behaviour seed (default: the scene's)")
     p.add_argument("--jobs", "-j", type=int, default=0, help="worker processes (default: one per core)")
+    p.add_argument("--own-poses", action="store_true",
+                   help="do not give the modelers the ground-truth head poses (standing in for visual odometry)")
     p.add_argument("--json", action="store_true", help="also print the table as one JSON line")
 
 

@@ -95,7 +95,7 @@ class ModeResult:
 
 
 def demo_one(scene_path: str, mode: str, out_dir: str, resolution: str, seed: int | None,
-             depth_resolution: str | None) -> ModeResult:
+             depth_resolution: str | None, ground_truth_poses: bool = True) -> ModeResult:
     """Simulate, record and model one mode (run in a worker process)."""
     import cv2
 
@@ -118,7 +118,7 @@ def demo_one(scene_path: str, mode: str, out_dir: str, resolution: str, seed: in
         result.rows = compare_rows(mode, None, truth)
         return result
     t1 = time.perf_counter()
-    estimate, files = run_modeler(path, mode, out / f"{mode}_model")
+    estimate, files = run_modeler(path, mode, out / f"{mode}_model", ground_truth_poses)
     result.model_s = time.perf_counter() - t1
     result.files += files
     if estimate is None:
@@ -129,14 +129,19 @@ def demo_one(scene_path: str, mode: str, out_dir: str, resolution: str, seed: in
     return result
 
 
-def run_modeler(path: Path, mode: str, out: Path) -> tuple[dict[str, Any] | None, list[str]]:
+def run_modeler(path: Path, mode: str, out: Path, ground_truth_poses: bool = True
+                ) -> tuple[dict[str, Any] | None, list[str]]:
     """Replay a recording through the mode's modeler (following its /headrig/mode switches), as
-    ``headrig replay LOG --out OUT`` does; the last result of that mode and its exported files."""
+    ``headrig replay LOG --out OUT [--poses-from-ground-truth]`` does; the last result of that mode and its
+    exported files."""
     from headrig.cli.replay import add_arguments, run_replay
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)
-    ns = parser.parse_args([str(path), "--out", str(out), "--no-progress"])
+    argv = [str(path), "--out", str(out), "--no-progress"]
+    if ground_truth_poses:
+        argv.append("--poses-from-ground-truth")
+    ns = parser.parse_args(argv)
     session, _stats = run_replay(ns)
     best = None
     files: list[str] = []
@@ -176,7 +181,12 @@ def run_demo(args: argparse.Namespace) -> int:
     print(f"headrig demo: simulating {scene_path.name} ({', '.join(modes)}) in {jobs} process(es); "
           f"recordings and models go to {out_dir}/", flush=True)
     results: list[ModeResult] = []
-    work = [(str(scene_path), m, str(out_dir), args.resolution, args.seed, args.depth_resolution) for m in modes]
+    gt_poses = not args.own_poses
+    if gt_poses:
+        notes.append("head poses: the simulator's ground truth stands in for visual odometry "
+                     "(--own-poses uses only what the recording and the registered stages give)")
+    work = [(str(scene_path), m, str(out_dir), args.resolution, args.seed, args.depth_resolution, gt_poses)
+            for m in modes]
     if jobs == 1:
         for job in work:
             results.append(demo_one(*job))
