@@ -20,8 +20,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="only room, door, table and box (about half the time)")
     p.add_argument("--out", default="demo_out", help="directory for the recordings and models (default demo_out)")
     p.add_argument("--resolution", choices=("qvga", "vga"), default="qvga", help="stereo resolution (default qvga)")
-    p.add_argument("--depth-resolution", choices=("qvga", "vga"), default="qvga",
-                   help="depth camera mode for the articulated part (a Kinect streams both; default qvga)")
+    p.add_argument("--depth-resolution", choices=("qvga", "vga"), default=None,
+                   help="depth camera mode for the articulated part (a Kinect streams 640x480 or 320x240; "
+                        "default: the scene's, 640x480)")
     p.add_argument("--seed", type=int, default=None, help="noise and behaviour seed (default: the scene's)")
     p.add_argument("--jobs", "-j", type=int, default=0, help="worker processes (default: one per core)")
     p.add_argument("--own-poses", action="store_true",

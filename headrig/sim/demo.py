@@ -35,6 +35,10 @@ COMPARED = {
     "articulated": ("joint", "axis_point_mm", "axis_dir", "range_deg", "range_mm", "part_size_mm"),
 }
 DEMO_MODES = ("room", "door", "table", "chair", "furniture", "box", "cylinder", "articulated")
+#: rough relative cost of each mode's office session (CPU seconds at QVGA, the articulated one with its depth
+#: camera), to start the longest first
+_COST = {"room": 20, "door": 29, "table": 14, "chair": 18, "furniture": 14, "box": 25, "cylinder": 26,
+         "articulated": 62, "walk": 30}
 QUICK_MODES = ("room", "door", "table", "box")
 
 
@@ -194,11 +198,13 @@ def run_demo(args: argparse.Namespace) -> int:
     else:
         import multiprocessing
 
+        # the longest sessions first, so the workers finish together
+        order = sorted(range(len(work)), key=lambda i: -_COST.get(work[i][1], 1.0))
         with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as ex:
-            futures = [ex.submit(demo_one, *job) for job in work]
-            for job, fut in zip(work, futures):
-                results.append(fut.result())
-                print(f"  {job[1]}: done ({time.monotonic() - t0:.0f} s)", flush=True)
+            futures = {i: ex.submit(demo_one, *work[i]) for i in order}
+            for i in range(len(work)):
+                results.append(futures[i].result())
+                print(f"  {work[i][1]}: done ({time.monotonic() - t0:.0f} s)", flush=True)
     wall = time.monotonic() - t0
     rows = [r for res in results for r in res.rows]
     header = ["mode", "quantity", "ground truth", "model", "error"]
