@@ -49,3 +49,24 @@ def test_bench_reports_realtime_factors_per_resolution_and_mode():
     q = out["qvga"]
     assert q["realtime_factor"] > 0 and q["realtime_factor_cpu"] > 0 and q["messages"] > 50
     assert set(q["per_mode_realtime_factor_cpu"]) == {"walk"} and out["opencv_threads"] == 1
+
+
+def test_ground_truth_poses_stage_gives_the_modelers_world_to_head_odometry():
+    from headrig.bus import Envelope
+    from headrig.messages import Odometry, PoseStamped
+    from headrig.modeling import ModelingSession
+    from headrig.pipeline import Pipeline
+    from headrig.sim.gt_poses import TOPIC, create
+
+    stage = create(argparse.Namespace(poses_from_ground_truth=True))
+    assert stage is not None and create(argparse.Namespace(poses_from_ground_truth=False)) is None
+    session = ModelingSession()
+    out: list = []
+    pipe = Pipeline([stage, session], out.append)
+    for k in range(3):
+        pipe.push(Envelope("/ground_truth/pose", PoseStamped(k * 10**8, "world", (1.0 + k, 2.0, 1.6)), k * 10**8))
+    pipe.close()
+    odo = [e.message for e in out if e.topic == TOPIC]
+    assert len(odo) == 3 and isinstance(odo[0], Odometry) and odo[0].child_frame_id == "head"
+    pose = session.context.transforms.lookup("world", "head", 5 * 10**7)
+    assert abs(pose.translation[0] - 1.5) < 1e-9  # interpolated between the first two poses
