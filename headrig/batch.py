@@ -180,8 +180,13 @@ def run_batch(
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
     on_dashboard: Callable[[str], None] | None = None,
+    client: Any = None,
 ) -> list[dict[str, Any]]:
-    """Run ``jobs`` on Dask; returns the per-log results in job order (and writes the tables)."""
+    """Run ``jobs`` on Dask; returns the per-log results in job order (and writes the tables).
+
+    ``client``: an existing ``dask.distributed.Client`` to use (it is left open); otherwise one is made for
+    ``scheduler`` or for a new LocalCluster of ``workers`` processes, and closed at the end.
+    """
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as exc:
@@ -192,9 +197,10 @@ def run_batch(
         for name in ("distributed", "dask"):
             logging.getLogger(name).setLevel(logging.ERROR)
     cluster = None
-    if scheduler:
+    own_client = client is None
+    if client is None and scheduler:
         client = Client(scheduler)
-    else:
+    elif client is None:
         n = workers or os.cpu_count() or 1
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=40)
@@ -215,7 +221,8 @@ def run_batch(
             if progress is not None:
                 progress(done, len(jobs))
     finally:
-        client.close()
+        if own_client:
+            client.close()
         if cluster is not None:
             cluster.close()
     final = [r for r in results if r is not None]

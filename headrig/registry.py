@@ -54,6 +54,7 @@ DECODERS: dict[str, str] = {
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "batch": "headrig.benchmarks.batch:run",
     "urg": "headrig.drivers.urg.bench:run",
     "imu": "headrig.benchmarks.imu:run",
     "stereo": "headrig.benchmarks.stereo:run",
