@@ -63,7 +63,7 @@ def _replay_argv(mode: str) -> list[str]:
 
 def _warm_up() -> None:
     """Import what a task uses (replay, every modeler and stage) so the clock measures work, not imports."""
-    import headrig.cli.replay  # noqa: F401
+    import headrig.cli.replay
     import headrig.modeling  # noqa: F401
 
     for table in (registry.MODELERS, registry.REPLAY_STAGES):
