@@ -300,6 +300,8 @@ def create(args: argparse.Namespace) -> OdometryStage | None:
     trajectory = getattr(args, "trajectory", None)
     if mode == "off":
         return None
+    if mode == "auto" and getattr(args, "poses_from_ground_truth", False):
+        return None  # the ground truth stands in for the odometry: two world → head sources would fight
     if mode == "auto" and not trajectory and not _log_wants_vo(getattr(args, "log", [])):
         return None
     config = VoConfig(use_imu=not getattr(args, "vo_no_imu", False),

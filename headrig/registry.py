@@ -25,6 +25,7 @@ DEVICE_KINDS: dict[str, str] = {
     "imu": "headrig.drivers.imu.device:ImuDevice",
     "remote": "headrig.drivers.remote.device:RemoteDevice",
     "stereo": "headrig.drivers.stereo.device:StereoDevice",
+    "depth": "headrig.drivers.depth.device:DepthDevice",
 }
 
 #: subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int`` (and a docstring = help)
@@ -55,21 +56,26 @@ DECODERS: dict[str, str] = {
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "batch": "headrig.benchmarks.batch:run",
     "urg": "headrig.drivers.urg.bench:run",
     "imu": "headrig.benchmarks.imu:run",
     "stereo": "headrig.benchmarks.stereo:run",
     "sim": "headrig.sim.bench:run",
+    "articulated": "headrig.benchmarks.articulated:run",
     "vo": "headrig.benchmarks.vo:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
-MODELERS: dict[str, str] = {}
+MODELERS: dict[str, str] = {
+    "articulated": "headrig.modelers.articulated:ArticulatedModeler",
+}
 
 #: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
 #: order: name -> module with ``add_arguments(parser)`` and ``create(args) -> Stage | None`` (None = not
 #: asked for). A stage is what headrig.pipeline.Pipeline runs (``handle(envelope, emit)``, ``close(emit)``).
 REPLAY_STAGES: dict[str, str] = {
     "modes": "headrig.modes",
+    "ground_truth_poses": "headrig.sim.gt_poses",
     "vo": "headrig.odometry",
 }
 

@@ -126,11 +126,11 @@ class Part:
         self.cyl_refl = np.array([x.reflectivity for x in c], dtype=float)
         corners = []
         signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-        for x in b:
-            corners.append(x.center + (signs * x.half) @ x.rot.T)
-        for x in c:
-            half = np.array([x.radius, x.radius, x.half_height])
-            corners.append(x.center + (signs * half) @ x.rot.T)
+        for box in b:
+            corners.append(box.center + (signs * box.half) @ box.rot.T)
+        for cyl in c:
+            half = np.array([cyl.radius, cyl.radius, cyl.half_height])
+            corners.append(cyl.center + (signs * half) @ cyl.rot.T)
         self.local_corners = np.concatenate(corners) if corners else np.zeros((0, 3))
 
     @property
@@ -228,7 +228,7 @@ def cast_boxes(
     cols = np.arange(n)
     t = t_all[idx, cols]
     if not want_surface:
-        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))
+        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))  # type: ignore[return-value]
     axis = np.argmax(tmin[idx, cols], axis=1)
     dsel = d_loc[idx, cols, axis]
     sign = np.where(dsel > 0, -1.0, 1.0)
@@ -289,7 +289,7 @@ def cast_cylinders(
     cols = np.arange(n)
     t = t_all[idx, cols]
     if not want_surface:
-        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))
+        return (t, None, None, None, None, refl[idx], np.where(np.isfinite(t), idx, -1))  # type: ignore[return-value]
     is_side = t_side[idx, cols] <= t_cap[idx, cols]
     osel = o[idx, 0 if o.shape[1] == 1 else cols]
     p = osel + np.where(np.isfinite(t), t, 0.0)[:, None] * d[idx, cols]
@@ -463,57 +463,87 @@ def cast_world(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: list[
 SHELL_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
 
 
-def _exit_soa(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exit distance and face (axis*2+high) of rays ``d`` (3, N) from one origin inside an AABB."""
-    # Python floats keep float32 rays in float32
-    ox, oy, oz = (float(v) for v in o)
+@dataclass
+class ShellHits:
+    """Where camera rays leave the shell: ``t`` (mm along the unit ray), ``face`` (index into
+    :data:`SHELL_NORMALS`), ``cos_view`` (|cos| between ray and face normal), surface ``material``, ``u``,
+    ``v`` (mm) and ``part`` (-1 room, -3 - k corridor k)."""
+
+    t: np.ndarray
+    face: np.ndarray
+    cos_view: np.ndarray
+    material: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    part: np.ndarray
+
+
+def _exit_rays(ox: float, oy: float, oz: float, d: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               origin_inside: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exit distance, face (axis*2 + high) and |cos| to the face normal of rays ``d`` (3, N, float32) leaving
+    an AABB (from a point inside it, or, with ``origin_inside=False``, rays known to pass through it)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(d[0] > 0, np.float32(float(hi[0]) - ox), np.float32(float(lo[0]) - ox)) / d[0]
-        ty = np.where(d[1] > 0, np.float32(float(hi[1]) - oy), np.float32(float(lo[1]) - oy)) / d[1]
-        tz = np.where(d[2] > 0, np.float32(float(hi[2]) - oz), np.float32(float(lo[2]) - oz)) / d[2]
-    tx[~np.isfinite(tx) | (tx < 0)] = np.inf
-    ty[~np.isfinite(ty) | (ty < 0)] = np.inf
-    tz[~np.isfinite(tz) | (tz < 0)] = np.inf
+        inv = np.float32(1.0) / d
+        # from inside, one of the two planes of each axis is ahead (positive t), the other behind
+        tx = np.maximum(np.float32(float(hi[0]) - ox) * inv[0], np.float32(float(lo[0]) - ox) * inv[0])
+        ty = np.maximum(np.float32(float(hi[1]) - oy) * inv[1], np.float32(float(lo[1]) - oy) * inv[1])
+        tz = np.maximum(np.float32(float(hi[2]) - oz) * inv[2], np.float32(float(lo[2]) - oz) * inv[2])
+    if min(abs(float(hi[0]) - ox), abs(float(lo[0]) - ox), abs(float(hi[1]) - oy), abs(float(lo[1]) - oy),
+           abs(float(hi[2]) - oz), abs(float(lo[2]) - oz)) == 0.0:
+        # an origin exactly on a plane makes 0 * inf; nowhere else can a NaN come from
+        for tk in (tx, ty, tz):
+            np.nan_to_num(tk, copy=False, nan=np.inf)
+    if not origin_inside:
+        # planes behind the origin on an axis it is outside of are not exits
+        for tk in (tx, ty, tz):
+            tk[tk < 0] = np.inf
     t = np.minimum(np.minimum(tx, ty), tz)
-    face = np.where(t == tx, np.where(d[0] > 0, 1, 0), np.where(t == ty, np.where(d[1] > 0, 3, 2),
-                                                                 np.where(d[2] > 0, 5, 4)))
-    return t, face.astype(np.int32)
+    is_x = tx == t
+    is_y = ~is_x & (ty == t)
+    ax, ay, az = np.abs(d[0]), np.abs(d[1]), np.abs(d[2])
+    face = np.where(is_x, (d[0] > 0).view(np.int8), np.where(is_y, (d[1] > 0).view(np.int8) + np.int8(2),
+                                                              (d[2] > 0).view(np.int8) + np.int8(4)))
+    cos_view = np.where(is_x, ax, np.where(is_y, ay, az))
+    return t, face, cos_view
 
 
-def cast_shell_soa(o: np.ndarray, d: np.ndarray, shell: Shell) -> Hits:
-    """:func:`cast_shell` for one origin and directions laid out as (3, N) — the camera fast path."""
-    o = np.asarray(o, dtype=np.float64)
-    t, face = _exit_soa(o, d, shell.lo, shell.hi)
-    ox, oy, oz = (float(v) for v in o)
-    px = ox + t * d[0]
-    py = oy + t * d[1]
-    pz = oz + t * d[2]
-    mats = np.asarray(shell.face_materials, np.int32)
-    material = mats[face]
+def cast_shell_rays(o: np.ndarray, d: np.ndarray, shell: Shell) -> ShellHits:
+    """:func:`cast_shell` for one origin and float32 directions laid out (3, N) — the camera fast path."""
+    ox, oy, oz = (float(v) for v in np.asarray(o, dtype=np.float64))
+    t, face, cos_view = _exit_rays(ox, oy, oz, d, shell.lo, shell.hi)
+    px = np.float32(ox) + t * d[0]
+    py = np.float32(oy) + t * d[1]
+    pz = np.float32(oz) + t * d[2]
+    mats = np.asarray(shell.face_materials if len(shell.face_materials) == 6 else (shell.face_materials * 6)[:6],
+                      np.int32)
+    material = np.take(mats, face)
     part = np.full(t.shape, -1, np.int32)
-    axis = face // 2
-    u = np.where(axis == 0, py - float(shell.lo[1]), px - float(shell.lo[0]))
-    v = np.where(axis == 2, py - float(shell.lo[1]), pz - float(shell.lo[2]))
+    on_x_wall = face < 2
+    on_floor_or_ceiling = face >= 4
+    u = np.where(on_x_wall, py - np.float32(shell.lo[1]), px - np.float32(shell.lo[0]))
+    v = np.where(on_floor_or_ceiling, py - np.float32(shell.lo[1]), pz - np.float32(shell.lo[2]))
     for hole in shell.holes:
         along = py if hole.axis == 0 else px
-        inside = (axis == hole.axis) & (along >= hole.lo) & (along <= hole.hi) & (pz >= hole.z0) & (pz <= hole.z1)
+        wall = on_x_wall if hole.axis == 0 else (face // 2 == 1)
+        inside = wall & (along >= hole.lo) & (along <= hole.hi) & (pz >= hole.z0) & (pz <= hole.z1)
         idx = np.nonzero(inside)[0]
         if len(idx) == 0:
             continue
         lo, hi = shell.corridor_lo[hole.corridor], shell.corridor_hi[hole.corridor]
         ds = d[:, idx]
-        tc, fc = _exit_soa(o, ds, lo, hi)
+        tc, fc, cc = _exit_rays(ox, oy, oz, ds, lo, hi, origin_inside=False)
         t[idx] = tc
         face[idx] = fc
+        cos_view[idx] = cc
         cm = np.asarray(shell.corridor_materials[hole.corridor], np.int32)
+        cm = cm if len(cm) == 6 else np.resize(cm, 6)
         material[idx] = cm[fc]
         qx, qy, qz = ox + tc * ds[0], oy + tc * ds[1], oz + tc * ds[2]
         ac = fc // 2
         u[idx] = np.where(ac == 0, qy - float(lo[1]), qx - float(lo[0]))
         v[idx] = np.where(ac == 2, qy - float(lo[1]), qz - float(lo[2]))
         part[idx] = -3 - hole.corridor
-    return Hits(t=t, normal=SHELL_NORMALS[face], material=material, u=u, v=v,
-                reflectivity=np.full(t.shape, shell.reflectivity, np.float32), part=part)
+    return ShellHits(t=t, face=face, cos_view=cos_view, material=material, u=u, v=v, part=part)
 
 
 def box_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray
@@ -539,6 +569,58 @@ def box_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray,
     return t, axis, sign, p_loc
 
 
+def rotate_rays(rot: np.ndarray, rays: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``rot @ rays`` for (3, N) float32 rays: BLAS for small N, einsum for large N (a multithreaded BLAS
+    product of a 3×3 by a long 3×N costs more in thread hand-offs than it saves, and this is one core's work)."""
+    r = np.asarray(rot, np.float32)
+    if rays.shape[1] <= 100_000:
+        return np.matmul(r, rays, out=out)
+    if out is None:
+        return np.einsum("ij,jn->in", r, rays)
+    np.einsum("ij,jn->in", r, rays, out=out)
+    return out
+
+
+def box_pairs_from(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
+                   k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`box_pairs` for rays from one origin ``o``, laid out for speed: ray ``p`` (float32 direction
+    ``d[:, p]``, ``d`` is (3, P)) against box ``k[p]`` of ``M`` boxes (``center``, ``rot``, ``half`` per box);
+    ``k`` is sorted (each box's rays contiguous). Float32 throughout (µm at room scale).
+
+    Returns t (inf = miss), the entry axis, the entry sign and the local hit point as three arrays.
+    """
+    n = d.shape[1]
+    rot32 = rot.astype(np.float32)
+    # every box's rays into its frame with one small product per box
+    d_loc = np.empty((3, n), np.float32)
+    bounds = np.searchsorted(k, np.arange(len(center) + 1))
+    for m in np.nonzero(np.diff(bounds))[0]:
+        a, b = bounds[m], bounds[m + 1]
+        rotate_rays(rot32[m].T, d[:, a:b], out=d_loc[:, a:b])
+    o_loc_box = (((np.asarray(o, float) - center)[:, None, :] @ rot)[:, 0, :]).astype(np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tmins, tmaxs, o_loc = [], [], []
+        for j in range(3):
+            oj = np.take(o_loc_box[:, j], k)
+            hj = np.take(half[:, j].astype(np.float32), k)
+            inv = np.float32(1.0) / d_loc[j]
+            t0 = (-hj - oj) * inv
+            t1 = (hj - oj) * inv
+            tmins.append(np.minimum(t0, t1))
+            tmaxs.append(np.maximum(t0, t1))
+            o_loc.append(oj)
+        tnear = np.maximum(np.maximum(tmins[0], tmins[1]), tmins[2])
+        tfar = np.minimum(np.minimum(tmaxs[0], tmaxs[1]), tmaxs[2])
+        hit = (tnear <= tfar) & (tnear > EPS)
+    t = np.where(hit, tnear, np.float32(np.inf))
+    axis = np.where(tmins[0] == tnear, 0, np.where(tmins[1] == tnear, 1, 2)).astype(np.int8)
+    d_axis = np.where(axis == 0, d_loc[0], np.where(axis == 1, d_loc[1], d_loc[2]))
+    sign = np.where(d_axis > 0, np.float32(-1.0), np.float32(1.0))
+    tt = np.where(hit, tnear, np.float32(0.0))
+    p_loc = (o_loc[0] + tt * d_loc[0], o_loc[1] + tt * d_loc[1], o_loc[2] + tt * d_loc[2])
+    return t, axis, sign, p_loc
+
+
 def cylinder_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, radius: np.ndarray,
                    hh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ray/cylinder pairs (see :func:`box_pairs`): t, whether the side was hit, local hit point."""
@@ -561,6 +643,42 @@ def cylinder_pairs(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.nda
     t = np.minimum(t_side, t_cap)
     p = ol + np.where(np.isfinite(t), t, 0.0)[:, None] * dl
     return t, side, p
+
+
+def cylinder_pairs_from(o: np.ndarray, d: np.ndarray, center: np.ndarray, rot: np.ndarray, radius: np.ndarray,
+                        hh: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """:func:`cylinder_pairs` for rays from one origin, laid out like :func:`box_pairs_from` (``d`` is (3, P)
+    float32, ``k`` sorted): t (inf = miss), whether the side was hit, the local hit point (three arrays)."""
+    n = d.shape[1]
+    rot32 = rot.astype(np.float32)
+    dl = np.empty((3, n), np.float32)
+    bounds = np.searchsorted(k, np.arange(len(center) + 1))
+    for m in np.nonzero(np.diff(bounds))[0]:
+        a, b = bounds[m], bounds[m + 1]
+        rotate_rays(rot32[m].T, d[:, a:b], out=dl[:, a:b])
+    ol_c = (((np.asarray(o, float) - center)[:, None, :] @ rot)[:, 0, :]).astype(np.float32)
+    ox, oy, oz = (np.take(ol_c[:, j], k) for j in range(3))
+    r = np.take(radius.astype(np.float32), k)
+    h = np.take(hh.astype(np.float32), k)
+    dx, dy, dz = dl[0], dl[1], dl[2]
+    a2 = dx * dx + dy * dy
+    b2 = np.float32(2.0) * (ox * dx + oy * dy)
+    c2 = ox * ox + oy * oy - r * r
+    disc = b2 * b2 - np.float32(4.0) * a2 * c2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_side = (-b2 - np.sqrt(np.maximum(disc, np.float32(0.0)))) / (np.float32(2.0) * np.maximum(a2, np.float32(1e-12)))
+        z_side = oz + t_side * dz
+        t_side = np.where((disc > 0) & (a2 > 1e-12) & (t_side > EPS) & (np.abs(z_side) <= h), t_side,
+                          np.float32(np.inf))
+        inv = np.float32(1.0) / dz
+        t_cap = np.where(dz > 0, (-h - oz) * inv, (h - oz) * inv)
+        xc = ox + t_cap * dx
+        yc = oy + t_cap * dy
+        t_cap = np.where((t_cap > EPS) & (xc * xc + yc * yc <= r * r), t_cap, np.float32(np.inf))
+    side = t_side <= t_cap
+    t = np.minimum(t_side, t_cap)
+    tt = np.where(np.isfinite(t), t, np.float32(0.0))
+    return t, side, (ox + tt * dx, oy + tt * dy, oz + tt * dz)
 
 
 class PrimitiveSet:
@@ -604,7 +722,14 @@ def cast_plane_rays(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: 
     t, normal, refl = hits.t.copy(), hits.normal.copy(), hits.reflectivity.astype(float).copy()
     prims = PrimitiveSet(parts)
     n = len(dirs)
-    rays = np.arange(n)
+    # each primitive is tested only against the rays whose azimuth in the scan plane can reach it: its
+    # bounding sphere seen from the scan's centre, widened by how far the ray origins move during the scan
+    pn = np.asarray(plane_normal, float) / np.linalg.norm(plane_normal)
+    e1 = np.cross(pn, [0.0, 0.0, 1.0] if abs(pn[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(pn, e1)
+    ray_phi = np.arctan2(dirs @ e2, dirs @ e1)
+    spread = float(np.max(np.linalg.norm(origins - plane_point, axis=1))) if n else 0.0
     for kind in ("b", "c"):
         corners = prims.b_corners if kind == "b" else prims.c_corners
         if len(corners) == 0:
@@ -613,8 +738,18 @@ def cast_plane_rays(origins: np.ndarray, dirs: np.ndarray, shell: Shell, parts: 
         keep = np.nonzero((dist.min(axis=1) < margin) & (dist.max(axis=1) > -margin))[0]
         if len(keep) == 0:
             continue
-        rr = np.repeat(rays, len(keep))
-        kk = np.tile(keep, n)
+        centre = corners[keep].mean(axis=1)
+        radius = np.max(np.linalg.norm(corners[keep] - centre[:, None, :], axis=2), axis=1) + spread + 1.0
+        rel = centre - plane_point
+        cx, cy = rel @ e1, rel @ e2
+        reach = np.hypot(cx, cy)
+        near = reach <= radius
+        half = np.where(near, np.pi, np.arcsin(np.minimum(radius / np.maximum(reach, 1e-9), 1.0))) + 0.01
+        diff = np.angle(np.exp(1j * (ray_phi[None, :] - np.arctan2(cy, cx)[:, None])))
+        kk_local, rr = np.nonzero(np.abs(diff) <= half[:, None])
+        if len(rr) == 0:
+            continue
+        kk = keep[kk_local]
         o, d = origins[rr], dirs[rr]
         if kind == "b":
             tp, axis, sign, _p = box_pairs(o, d, prims.b_center[kk], prims.b_rot[kk], prims.b_half[kk])

@@ -7,10 +7,14 @@ recording's message stream.
 >>> sim.sources.stereo(t_ns)                   # (left_rgb, right_rgb)            (stereo twin frame_source)
 >>> sim.sources.remote_events(t0_ns, t1_ns)    # [(t_ns, key_name, value)]         (remote twin)
 >>> sim.ground_truth()                         # the JSON written as MCAP metadata headrig.ground_truth
+>>> sim.device_streams()                       # each device's twin + driver host in virtual time
 >>> for env in sim.envelopes(): ...            # bus Envelopes in log-time order (what a recording holds)
 
-Times are on the simulated host clock: the session starts at ``t0_ns`` (fixed, so a seed reproduces a log
-byte for byte). Device clocks drift against it like real crystals.
+The recording is made of the devices' own output: each source feeds its device twin, whose bytes go through
+the driver's decoder and clock model (:mod:`headrig.sim.devices`), so it holds what the live drivers would
+publish, ``/raw/<device>`` bytes included. Times are on the simulated host clock: the session starts at
+``t0_ns`` (fixed, so a seed reproduces a log byte for byte); ``start_s`` starts the recording later in the
+session. Device clocks drift against the host's like real crystals.
 """
 
 from __future__ import annotations
@@ -26,27 +30,15 @@ from typing import Any
 import numpy as np
 
 from headrig.bus import Envelope
+from headrig.config import DeviceConfig
 from headrig.errors import ConfigError
-from headrig.messages import (
-    DIAG_OK,
-    CameraInfo,
-    DepthImage,
-    Diagnostics,
-    DiagnosticStatus,
-    ImuSample,
-    LaserScan,
-    MagneticField,
-    ModeChange,
-    PoseStamped,
-    RemoteEvent,
-    StereoFramePair,
-)
+from headrig.messages import DIAG_OK, Diagnostics, DiagnosticStatus, PoseStamped
 from headrig.sim import laser as urg
 from headrig.sim.behaviour import Session, build_session
 from headrig.sim.camera import DepthRenderer, StereoRenderer
 from headrig.sim.groundtruth import ground_truth
 from headrig.sim.imu import ImuSource
-from headrig.sim.rig import KEY_CODES, SimRig, load_sim_rig, matrix_to_quat_xyzw
+from headrig.sim.rig import SimRig, load_sim_rig, matrix_to_quat_xyzw
 from headrig.sim.scene import Scene, load_scene
 from headrig.sim.world import World
 
@@ -86,7 +78,18 @@ class Simulation:
 
     def __init__(self, scene: Scene, mode: str, rig: SimRig | None = None, target: int | None = None,
                  resolution: str = "qvga", seed: int | None = None, duration_s: float | None = None,
-                 t0_ns: int = DEFAULT_T0_NS, world: World | None = None) -> None:
+                 t0_ns: int = DEFAULT_T0_NS, world: World | None = None, start_s: float = 0.0,
+                 depth_resolution: str | None = None) -> None:
+        if depth_resolution is not None:
+            # the depth camera in another of its modes (a Kinect streams 640x480 or 320x240 at 30 Hz)
+            from headrig.sim.camera import RESOLUTIONS
+
+            if depth_resolution not in RESOLUTIONS:
+                raise ConfigError(f"depth resolution must be one of {', '.join(RESOLUTIONS)}, found "
+                                  f"{depth_resolution!r}")
+            w, h = RESOLUTIONS[depth_resolution]
+            scene = dataclasses.replace(scene, sensors=dataclasses.replace(
+                scene.sensors, depth=dataclasses.replace(scene.sensors.depth, width=w, height=h)))
         self.scene = scene
         self.rig = rig or load_sim_rig()
         self.mode = mode
@@ -96,6 +99,11 @@ class Simulation:
         self.t0_ns = t0_ns
         self.world = world or World(scene)
         self.session = build_session(scene, self.world, self.rig, mode, target, duration_s, self.seed)
+        if not 0.0 <= start_s < self.session.duration_s:
+            raise ConfigError(f"the recording must start inside the session (0 .. {self.session.duration_s:.1f} s), "
+                              f"found start {start_s} s")
+        #: the recording covers [start_s, duration_s] of the session (the devices come up at start_s)
+        self.start_s = float(start_s)
         self.sources = self._make_sources()
 
     @classmethod
@@ -107,6 +115,18 @@ class Simulation:
     def duration_s(self) -> float:
         return self.session.duration_s
 
+    @property
+    def imu_rate_hz(self) -> float:
+        """The IMU's output rate: the rig's ``rate_hz`` option when it sets one, else the scene's."""
+        if self.rig.imu is not None and "rate_hz" in self.rig.imu.config.options:
+            return float(self.rig.imu.config.options["rate_hz"])
+        return float(self.scene.sensors.imu.rate_hz)
+
+    def _imu_config(self) -> DeviceConfig:
+        assert self.rig.imu is not None
+        cfg = self.rig.imu.config
+        return dataclasses.replace(cfg, options={**cfg.options, "rate_hz": self.imu_rate_hz})
+
     def _make_sources(self) -> Sources:
         s, rig, ses = self.scene, self.rig, self.session
         lasers = {
@@ -116,8 +136,9 @@ class Simulation:
         }
         imu = None
         if rig.imu is not None:
-            imu = ImuSource(ses.trajectory, rig.imu.mount, s.sensors.imu, s.magnetic, _rng(self.seed, "imu"),
-                            self.t0_ns)
+            # the rate the driver asks of the device wins over the scene's (the noise per sample follows it)
+            model = dataclasses.replace(s.sensors.imu, rate_hz=self.imu_rate_hz)
+            imu = ImuSource(ses.trajectory, rig.imu.mount, model, s.magnetic, _rng(self.seed, "imu"), self.t0_ns)
         stereo = None
         if rig.stereo is not None:
             stereo = StereoRenderer(self.world, ses.trajectory, ses.state_at, rig.stereo.mount, s.sensors.camera,
@@ -136,7 +157,7 @@ class Simulation:
     def head_pose_world(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
         """Head position (m) and orientation (xyzw) in ``world`` at a session time."""
         rot, pos = self.session.trajectory.pose(t_s)
-        w = self.scene.scene_to_world(pos)
+        w = self.scene.scene_to_world([float(v) for v in pos])
         return (w[0] / 1000.0, w[1] / 1000.0, w[2] / 1000.0), matrix_to_quat_xyzw(rot)
 
     # ------------------------------------------------------------------ the recording
@@ -144,185 +165,100 @@ class Simulation:
     def _ns(self, t_s: float) -> int:
         return self.t0_ns + round(t_s * 1e9)
 
-    def _latency(self, rng: np.random.Generator, mean_ms: float, jitter_ms: float) -> int:
-        # transport latency is never below a floor; its tail is one-sided (a gamma-ish spread)
-        extra = abs(rng.normal(0.0, jitter_ms))
-        return round(max(mean_ms - jitter_ms, 0.2) * 1e6 + extra * 1e6)
+    @property
+    def t_end_ns(self) -> int:
+        return self._ns(self.duration_s)
 
-    def _laser_stream(self, name: str) -> Iterator[tuple[int, int, str, Any]]:
-        src = self.sources.lasers[name]
-        dev = next(d for d in self.rig.lasers if d.config.name == name)
-        topic = self.rig.laser_topic(dev)
-        m = self.scene.sensors.laser
-        rng = _rng(self.seed, f"laser-timing:{name}")
-        drift = rng.normal(0.0, m.clock_drift_sigma_ppm) * 1e-6
-        phase = float(rng.uniform(0.0, urg.SCAN_PERIOD_S))
-        counter0 = int(rng.integers(0, 1 << 23))
-        period = urg.SCAN_PERIOD_S * (1.0 + drift)
-        timing = self.scene.sensors.timing
-        n = int((self.duration_s - phase - urg.SCAN_PERIOD_S) / period) + 1
-        first = urg.FIRST_MEASURABLE
-        last = urg.LAST_MEASURABLE
-        angles = urg.step_angles_rad()
-        last_arrival = 0
-        for k in range(max(n, 0)):
-            t_step0 = phase + k * period
-            raw = src.scan(t_step0)
-            values = raw[first:last + 1]
-            ranges = urg.raw_to_ranges(values)
-            codes = np.where(values < 20, values, 0).astype(np.uint16)
-            stamp = self._ns(t_step0)
-            done = t_step0 + (urg.LAST_STEP + 1) * urg.STEP_TIME_S
-            arrival = max(self._ns(done) + self._latency(rng, timing.laser_latency_ms, timing.laser_jitter_ms),
-                          last_arrival + 1)
-            last_arrival = arrival
-            device_ms = (counter0 + int(t_step0 * 1000.0 * (1.0 + drift))) % (1 << 24)
-            scan = LaserScan(
-                stamp_ns=stamp, frame_id=dev.config.frame_id, angle_min_rad=float(angles[first]),
-                angle_increment_rad=2 * math.pi / urg.STEPS_PER_REV, ranges_mm=ranges,
-                range_min_mm=m.range_min_mm, range_max_mm=m.range_max_mm, time_increment_s=urg.STEP_TIME_S,
-                scan_time_s=urg.SCAN_PERIOD_S, seq=k, device_time_ms=device_ms, error_codes=codes)
-            yield (arrival, 1, topic, scan)
+    @property
+    def t_start_ns(self) -> int:
+        """Where the recording starts on the host clock (``t0_ns`` unless ``start_s`` is set)."""
+        return self._ns(self.start_s)
 
-    def _imu_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        src = self.sources.imu
-        if src is None or self.rig.imu is None:
-            return
-        m = self.scene.sensors.imu
-        rng = _rng(self.seed, "imu-timing")
-        drift = rng.normal(0.0, m.clock_drift_sigma_ppm) * 1e-6
-        dt = (1.0 / m.rate_hz) * (1.0 + drift)
-        timing = self.scene.sensors.timing
-        frame = self.rig.imu.config.frame_id
-        noise = src.noise_summary()
-        acov = tuple(float(x) for x in (np.eye(3) * noise["accel_white_mps2"] ** 2).ravel())
-        gcov = tuple(float(x) for x in (np.eye(3) * noise["gyro_white_radps"] ** 2).ravel())
-        mcov = tuple(float(x) for x in (np.eye(3) * noise["mag_noise_uT"] ** 2).ravel())
-        n = int(self.duration_s / dt)
-        last = 0
-        for k in range(n):
-            t = k * dt
-            accel, gyro, mag = src.sample(t)
-            stamp = self._ns(t)
-            arrival = max(stamp + self._latency(rng, timing.imu_latency_ms, timing.imu_jitter_ms), last + 1)
-            last = arrival
-            dev_ns = round(k * (1e9 / m.rate_hz))
-            yield (arrival, 2, "/imu/data", ImuSample(
-                stamp, frame, tuple(map(float, accel)), tuple(map(float, gyro)), seq=k,  # type: ignore[arg-type]
-                device_time_ns=dev_ns, accel_covariance=acov, gyro_covariance=gcov))
-            yield (arrival, 3, "/imu/mag", MagneticField(stamp, frame, tuple(map(float, mag)), seq=k,  # type: ignore[arg-type]
-                                                         device_time_ns=dev_ns, covariance=mcov))
+    def device_streams(self) -> list[Any]:
+        """One virtual-time device (a :mod:`headrig.sim.devices` object) per rig device, in rig order."""
+        from headrig.sim import devices as sd
 
-    def _stereo_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        st = self.sources.stereo
-        if st is None or self.rig.stereo is None:
-            return
-        m = self.scene.sensors.camera
-        rng = _rng(self.seed, "stereo-timing")
-        timing = self.scene.sensors.timing
-        left_info, right_info = st.camera_infos()
-        left_frame = self.rig.stereo.config.frame_id
-        period = 1.0 / st.fps
-        n = int((self.duration_s - period / 2) / period)
-        dropped = 0
-        last = 0
-        for k in range(max(n, 0)):
-            t = period / 2 + k * period
-            if k > 0 and rng.random() < m.drop_per_1000 / 1000.0:
-                dropped += 1
-                continue
-            left, right = st.render(t)
-            stamp = self._ns(t)
-            arrival = max(stamp + self._latency(rng, timing.camera_latency_ms, timing.camera_jitter_ms), last + 1)
-            last = arrival
-            yield (arrival, 4, "/stereo/left/camera_info", CameraInfo(stamp, left_frame, **left_info))
-            yield (arrival, 5, "/stereo/right/camera_info", CameraInfo(stamp, "camera_right", **right_info))
-            yield (arrival, 6, "/stereo", StereoFramePair(stamp, left, right, "rgb8", seq=k,
-                                                          device_time_ns=round(t * 1e9),
-                                                          left_frame_id=left_frame, right_frame_id="camera_right",
-                                                          dropped_before=dropped))
-            dropped = 0
+        s, rig = self.scene, self.rig
+        timing = s.sensors.timing
+        t0, t1 = self.t_start_ns, self.t_end_ns
+        out: list[Any] = []
+        order = 2
+        for i, dev in enumerate(rig.lasers):
+            out.append(sd.SimUrg(dev.config, self.sources.lasers[dev.config.name], s.sensors.laser, timing,
+                                 _rng(self.seed, f"urg-twin:{dev.config.name}"), t0, t1, f"H{i + 1:07d}", order))
+            order += 2
+        if rig.imu is not None and self.sources.imu is not None:
+            out.append(sd.SimImu(self._imu_config(), self.sources.imu.sample, s.sensors.imu, timing,
+                                 _rng(self.seed, "imu-twin"), self.t0_ns, t0, t1, order))
+            order += 2
+        if rig.remote is not None:
+            presses = self.sources.remote_events(t0, t1 + 1)
+            out.append(sd.SimRemote(rig.remote.config, presses, sd.remote_keys(dict(rig.modes.buttons)), rig.modes,
+                                    timing, _rng(self.seed, "remote-timing"), self.mono_offset_ns, order,
+                                    rig.source or "rig"))
+            order += 2
+        if rig.stereo is not None and self.sources.stereo is not None:
+            out.append(sd.SimStereo(rig.stereo.config, self.sources.stereo, s.sensors.camera, timing,
+                                    _rng(self.seed, "stereo-timing"), t0, t1, self.mono_offset_ns, order))
+            order += 2
+        if rig.depth is not None and self.sources.depth is not None:
+            windows = [(max(self._ns(seg.start_s), t0), self._ns(seg.end_s)) for seg in self.session.segments
+                       if seg.mode in s.sensors.depth.enabled_modes and self._ns(seg.end_s) > t0]
+            out.append(sd.SimDepth(rig.depth.config, self.sources.depth, s.sensors.depth,
+                                   _rng(self.seed, "depth-timing"), windows, self.mono_offset_ns, order))
+        return out
 
-    def _depth_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        dr = self.sources.depth
-        if dr is None or self.rig.depth is None:
-            return
-        m = self.scene.sensors.depth
-        info = dr.camera_info()
-        frame = self.rig.depth.config.frame_id
-        rng = _rng(self.seed, "depth-timing")
-        period = 1.0 / m.rate_hz
-        seq = 0
-        last = 0
-        for seg in self.session.segments:
-            if seg.mode not in m.enabled_modes:
-                continue
-            k0 = math.ceil(seg.start_s / period)
-            k1 = int(seg.end_s / period)
-            for k in range(k0, k1 + 1):
-                t = k * period
-                depth = dr.render(t)
-                stamp = self._ns(t)
-                arrival = max(stamp + self._latency(rng, 25.0, 4.0), last + 1)
-                last = arrival
-                yield (arrival, 7, "/depth/camera_info", CameraInfo(stamp, frame, **info))
-                yield (arrival, 8, "/depth/image", DepthImage(stamp, frame, depth, "16UC1", seq=seq))
-                seq += 1
+    @property
+    def mono_offset_ns(self) -> int:
+        """Host UNIX time minus the host's monotonic clock (the machine booted an hour before the session)."""
+        return self.t0_ns - 3600 * 10**9
 
-    def _remote_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        if self.rig.remote is None:
-            return
-        rng = _rng(self.seed, "remote-timing")
-        timing = self.scene.sensors.timing
-        keys = sorted(set(self.rig.buttons.values()), key=lambda k: KEY_CODES[k])
-        actions = {key: action for action, key in self.rig.buttons.items()}
-        state = dict.fromkeys(keys, 0)
-        mode = "idle"
-        name = self.rig.remote.config.name
-        last = 0
-        for seq, press in enumerate(self.session.presses):
-            stamp = self._ns(press.t_s)
-            arrival = max(stamp + self._latency(rng, timing.remote_latency_ms, timing.remote_jitter_ms), last + 1)
-            last = arrival
-            state[press.key] = press.value
-            yield (arrival, 9, "/remote/joy", RemoteEvent(
-                stamp, KEY_CODES[press.key], press.key, press.value, seq=seq, device=name,
-                button_names=tuple(keys), buttons=tuple(state[k] for k in keys),
-                button_codes=tuple(KEY_CODES[k] for k in keys)))
-            action = actions.get(press.key, "")
-            # the mode manager switches as the press arrives (a second press of a mode's button marks a
-            # frame, e.g. the table's end frame, and keeps the mode)
-            if press.value == 1 and action and action not in ("record_toggle", "snapshot") and action != mode:
-                yield (arrival + 200_000, 10, "/headrig/mode",
-                       ModeChange(arrival + 200_000, action, mode, reason=f"remote {press.key}"))
-                mode = action
+    def static_messages(self, devices: list[Any]) -> list[tuple[str, Any]]:
+        """What the daemon latches at start: ``/tf_static`` from the rig's extrinsics, then each device's own."""
+        from headrig.daemon import static_transforms
+
+        out: list[tuple[str, Any]] = [("/tf_static", static_transforms(self.rig.config, self.t_start_ns))]
+        for dev in devices:
+            static = getattr(dev, "static_messages", None)
+            if static is not None:
+                out += static(self.t_start_ns)
+        return out
 
     def _ground_truth_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        n = int(self.duration_s * GROUND_TRUTH_RATE_HZ) + 1
-        for k in range(n):
-            t = k / GROUND_TRUTH_RATE_HZ
-            pos, quat = self.head_pose_world(t)
-            stamp = self._ns(t)
-            yield (stamp, 0, "/ground_truth/pose", PoseStamped(stamp, "world", pos, quat))
+        from scipy.spatial.transform import Rotation
 
-    def _diagnostics_stream(self) -> Iterator[tuple[int, int, str, Any]]:
-        for k in range(1, int(self.duration_s) + 1):
-            stamp = self._ns(float(k))
-            statuses = [DiagnosticStatus(f"headrig/device/{dev.config.name}", DIAG_OK, "streaming (simulated)",
-                                         dev.config.name, (("kind", dev.config.kind), ("url", dev.config.url)))
-                        for dev in (self.rig.stereo, *self.rig.lasers, self.rig.imu, self.rig.remote)
-                        if dev is not None]
-            yield (stamp, 11, "/diagnostics", Diagnostics(stamp, tuple(statuses)))
+        n = int(self.duration_s * GROUND_TRUTH_RATE_HZ) + 1
+        for k0 in range(math.ceil(self.start_s * GROUND_TRUTH_RATE_HZ), n, 200):
+            ks = np.arange(k0, min(k0 + 200, n))
+            times = ks / GROUND_TRUTH_RATE_HZ
+            poses = self.session.trajectory.evaluate(times)
+            quats = Rotation.from_matrix(poses.rot).as_quat()
+            quats[quats[:, 3] < 0] *= -1
+            offset = np.asarray(self.scene.scene_to_world((0.0, 0.0, 0.0)), float)
+            pos_m = (poses.pos_mm + offset) / 1000.0
+            for i, t in enumerate(times):
+                stamp = self._ns(float(t))
+                yield (stamp, 0, "/ground_truth/pose", PoseStamped(
+                    stamp, "world", (float(pos_m[i, 0]), float(pos_m[i, 1]), float(pos_m[i, 2])),
+                    (float(quats[i, 0]), float(quats[i, 1]), float(quats[i, 2]), float(quats[i, 3]))))
+
+    def _diagnostics_stream(self, devices: list[Any]) -> Iterator[tuple[int, int, str, Any]]:
+        period = max(0.05, self.rig.config.diagnostics_period_s)
+        for k in range(int(self.start_s / period) + 1, int(self.duration_s / period) + 1):
+            stamp = self._ns(k * period)
+            statuses = [DiagnosticStatus(f"headrig/device/{dev.config.name}", DIAG_OK, "streaming",
+                                         dev.config.name, (("kind", dev.config.kind), ("url", dev.config.url),
+                                                           ("simulated", "true")))
+                        for dev in self.rig.devices]
+            yield (stamp, 1, "/diagnostics", Diagnostics(stamp, tuple(statuses)))
 
     def envelopes(self) -> Iterator[Envelope]:
         """Every message of the recording as bus envelopes, in log-time order."""
-        st = self.sources.stereo
-        baseline = self.scene.sensors.camera.baseline_mm
-        right_rot = st.right_rot if st is not None else np.eye(3)
-        yield Envelope("/tf_static", self.rig.transforms(self.t0_ns, baseline, right_rot), self.t0_ns)
-        streams = [self._ground_truth_stream(), self._imu_stream(), self._remote_stream(), self._stereo_stream(),
-                   self._depth_stream(), self._diagnostics_stream()]
-        streams += [self._laser_stream(name) for name in self.sources.lasers]
+        devices = self.device_streams()
+        for topic, message in self.static_messages(devices):
+            yield Envelope(topic, message, self.t_start_ns)
+        streams = [self._ground_truth_stream(), self._diagnostics_stream(devices)]
+        streams += [dev.stream() for dev in devices]
         for log_time, _order, topic, msg in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
             yield Envelope(topic, msg, log_time)
 
@@ -336,12 +272,13 @@ class Simulation:
         metadata = {"headrig.ground_truth": {"json": json.dumps(gt, sort_keys=True)},
                     "headrig.simulation": {"scene": self.scene.name, "mode": self.mode, "seed": str(self.seed),
                                            "resolution": self.resolution,
-                                           "duration_s": f"{self.duration_s:.3f}"}}
+                                           "duration_s": f"{self.duration_s:.3f}",
+                                           "start_s": f"{self.start_s:.3f}"}}
 
         def stream() -> Iterator[Envelope]:
             for env in self.envelopes():
                 if progress is not None:
-                    progress((env.log_time_ns - self.t0_ns) / 1e9, self.duration_s)
+                    progress((env.log_time_ns - self.t_start_ns) / 1e9, self.duration_s - self.start_s)
                 yield env
 
         return write_log(path, stream(), metadata=metadata, image_format=image_format)
@@ -354,4 +291,4 @@ def check_mode(scene: Scene, mode: str) -> None:
         raise ConfigError(f"unknown mode {mode!r} (known: {', '.join(MODES)})")
 
 
-__all__ = ["DEFAULT_T0_NS", "Simulation", "Sources", "check_mode", "dataclasses"]
+__all__ = ["DEFAULT_T0_NS", "Simulation", "Sources", "check_mode"]

@@ -135,20 +135,24 @@ class MaterialLibrary:
         self.f_hmask = (self.lut_h.ravel() - 1).astype(np.int32)
         self.f_x0 = self.lut_x0.ravel()
         self.f_y0 = self.lut_y0.ravel()
+        self.f_base = (self.f_y0 * width + self.f_x0).astype(np.int32)
 
     def sample(self, material: np.ndarray, u_mm: np.ndarray, v_mm: np.ndarray, footprint_mm: np.ndarray
                ) -> np.ndarray:
         """Linear RGB albedo (N×3 float32) at surface coordinates, mip level from the pixel footprint."""
         if self.atlas is None:
             self.build()
-        lvl = np.log2(np.maximum(footprint_mm * self.inv_mm_min[material], 1.0))
-        lvl = np.minimum(lvl + 0.5, self.n_levels - 1).astype(np.int32)
+        lvl = np.log2(np.maximum(footprint_mm * np.take(self.inv_mm_min, material), np.float32(1.0)))
+        lvl = np.minimum(lvl + np.float32(0.5), np.float32(self.n_levels - 1)).astype(np.int32)
         key = material * self.n_levels + lvl
-        iu = (u_mm * self.k_u[key]).astype(np.int32) & self.f_wmask[key]
-        hm = self.f_hmask[key]
-        iv = hm - ((v_mm * self.k_v[key]).astype(np.int32) & hm)
-        flat = (self.f_y0[key] + iv) * self.atlas_width + self.f_x0[key] + iu
-        return self.atlas_flat[flat]
+        # texels per mm, wrap masks and the region's first texel of each pixel's (material, level)
+        iu = (u_mm * np.take(self.k_u, key)).astype(np.int32) & np.take(self.f_wmask, key)
+        hm = np.take(self.f_hmask, key)
+        iv = hm - ((v_mm * np.take(self.k_v, key)).astype(np.int32) & hm)
+        iv *= np.int32(self.atlas_width)
+        iv += iu
+        iv += np.take(self.f_base, key)
+        return np.take(self.atlas_flat, iv, axis=0)
 
 
 # --------------------------------------------------------------------------- texture painters
