@@ -101,3 +101,21 @@ def test_vo_off_and_auto(walk_log: Path, tmp_path: Path, cli) -> None:  # type: 
     out = tmp_path / "off.mcap"
     assert cli("replay", walk_log, "--vo", "off", "--record", out, "--no-progress").code == 0
     assert not list(read_log(out, topics=["/vo/odometry"]))
+
+
+def test_stage_creation_follows_the_options(walk_log: Path) -> None:
+    import argparse
+
+    from headrig import odometry
+
+    def args(**kw: object) -> argparse.Namespace:
+        base = {"vo": "auto", "trajectory": None, "vo_no_imu": False, "vo_fallback": "inertial",
+                "log": [str(walk_log)], "poses_from_ground_truth": False}
+        base.update(kw)
+        return argparse.Namespace(**base)
+
+    assert isinstance(odometry.create(args()), OdometryStage)  # stereo, no /vo/odometry of its own
+    assert odometry.create(args(vo="off")) is None
+    assert odometry.create(args(poses_from_ground_truth=True)) is None  # the ground truth stands in
+    stage = odometry.create(args(vo="on", vo_no_imu=True, vo_fallback="zero"))
+    assert stage is not None and not stage.config.use_imu and stage.config.fallback_translation == "zero"
