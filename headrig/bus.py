@@ -99,6 +99,17 @@ class Subscription:
             self._queue.append(envelope)
             self._cond.notify_all()
 
+    def inject(self, envelope: Envelope) -> None:
+        """Queue a control envelope for this consumer only, in order with what was published before it.
+
+        Bypasses the topic filter, the size bound and the drop policy: a control marker is never dropped.
+        """
+        with self._cond:
+            if self._closed:
+                return
+            self._queue.append(envelope)
+            self._cond.notify_all()
+
     def _evict_oldest_of(self, topic: str) -> bool:
         for i, queued in enumerate(self._queue):
             if queued.topic == topic:

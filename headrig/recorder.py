@@ -39,6 +39,9 @@ from headrig.errors import DiskFullError, RecordingError
 from headrig.messages import DIAG_ERROR, DIAG_OK, DIAG_WARN, DiagnosticStatus
 from headrig.ros2.codec import Encoded, EncodeOptions, encode, qos_profile_yaml, schema_text
 
+# Topic of the in-queue record/pause marker; no bus topic can start with NUL.
+_RECORDING_SWITCH = "\x00recorder:recording"
+
 log = logging.getLogger(__name__)
 
 ACTIVE_SUFFIX = ".active"
@@ -303,6 +306,9 @@ class Recorder:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._recording = threading.Event()
+        # What the writer thread applies: the record/pause switch travels through the queue, so messages
+        # published before a pause are still written and those published after it are not.
+        self._writing = False
         self._lock = threading.Lock()
         self._last_flush_mono = 0
         self.on_error: Callable[[RecordingError], None] | None = None
@@ -314,6 +320,7 @@ class Recorder:
         self._sub = self.bus.subscribe("recorder", self.config.topics, maxsize=self.config.queue_size)
         if recording:
             self._recording.set()
+        self._writing = recording
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
         return self
@@ -337,6 +344,10 @@ class Recorder:
             self._recording.set()
         else:
             self._recording.clear()
+        if self._sub is None:
+            self._writing = on
+        else:
+            self._sub.inject(Envelope(_RECORDING_SWITCH, on, now_ns()))
 
     def toggle_recording(self) -> bool:
         self.set_recording(not self.recording)
@@ -367,6 +378,11 @@ class Recorder:
                     self._housekeeping(None)
                     continue
                 for envelope in batch:
+                    if envelope.topic == _RECORDING_SWITCH:
+                        self._writing = bool(envelope.message)
+                        if not self._writing:
+                            self._close_part()
+                        continue
                     ex = excluded_cache.get(envelope.topic)
                     if ex is None:
                         ex = excluded_cache[envelope.topic] = self._excluded(envelope.topic)
@@ -380,8 +396,7 @@ class Recorder:
             self.stats.cpu_s = time.thread_time() - cpu0
 
     def _handle(self, envelope: Envelope) -> None:
-        if not self._recording.is_set():
-            self._close_part()
+        if not self._writing:
             self._remember_latched(envelope, None)
             return
         writer = self._ensure_writer(envelope.log_time_ns)
@@ -422,6 +437,7 @@ class Recorder:
         self.error = exc
         log.error("%s", exc)
         self._recording.clear()
+        self._writing = False
         if self._writer is not None:
             self._writer.abandon()
             self._writer = None

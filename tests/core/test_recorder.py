@@ -74,8 +74,7 @@ def test_pause_closes_the_part_and_resume_starts_a_new_one(tmp_path: Path) -> No
     bus = Bus(backpressure=True)
     rec = Recorder(bus, RecorderConfig(output_dir=str(tmp_path), fsync=False)).start()
     _feed(bus, 0.5)
-    assert rec._sub is not None and rec._sub.wait_empty(5)
-    rec.set_recording(False)
+    rec.set_recording(False)  # takes effect in order: what was published before it is still written
     _feed(bus, 0.5)
     time.sleep(0.3)
     rec.set_recording(True)
@@ -83,7 +82,7 @@ def test_pause_closes_the_part_and_resume_starts_a_new_one(tmp_path: Path) -> No
     files = rec.stop()
     assert len(files) == 2
     counts = [_part_facts(f)[3] for f in files]
-    assert counts[0] >= 45 and counts[1] >= 45 and sum(counts) <= 110
+    assert counts == [50, 50]
 
 
 def test_a_message_that_cannot_be_encoded_is_counted_not_fatal(tmp_path: Path) -> None:
