@@ -1,0 +1,1 @@
+"""Benchmarks (``headrig bench AREA``) and the scene fixtures they share with the tests."""

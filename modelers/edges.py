@@ -1,0 +1,250 @@
+"""3-D edge points from a stereo pair: Canny edges of the rectified left image, placed in 3-D by stereo.
+
+This is what the paper's chair, cube and hand-held modelers take as input. Per pair:
+
+1. rectify both images with the ROS ``CameraInfo`` of each camera (``R`` and ``P`` give the rectified
+   geometry; when ``P`` is empty, the left→right transform from ``/tf_static`` is used with
+   ``cv2.stereoRectify``);
+2. dense disparity by semi-global matching (``cv2.StereoSGBM``, 3-way mode) — or a ``DepthImage`` of the
+   same stamp, if the rig publishes one;
+3. Canny edges on the rectified left colour image (a colour step with no grey step is an edge too);
+4. each edge pixel takes the disparity of the *nearest* surface in a small window (the median of the
+   window's disparities within 1 px of its largest): an edge on a silhouette belongs to the nearer
+   surface, and SGBM leaves the edge pixel itself unreliable there;
+5. back-projection with the rectified intrinsics, then rotation back into the left camera's optical frame
+   (``camera_left``: z forward, x right, y down), so poses from the transform tree apply directly.
+
+Each edge point keeps the colour of the foreground pixels around it (for chair part colours). Lengths are
+millimetres. The stereo engineer's ``fusion.stereo`` will provide rectification and matching for the
+whole system; the two small functions :func:`rectification_for` and :func:`disparity_sgbm` are the only
+places to swap when it lands.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from headrig.errors import ModelError
+from headrig.fusion.transforms import RigidTransform
+from headrig.messages import CameraInfo, DepthImage, StereoFramePair
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class EdgeFrame:
+    """The 3-D edge points of one stereo pair, in the left camera's optical frame ``frame_id``.
+
+    ``points_mm`` N×3 float32, ``colors_rgb`` N×3 uint8, ``pixels`` N×2 (column, row) in the rectified
+    left image of size ``image_size`` (width, height).
+    """
+
+    stamp_ns: int
+    frame_id: str
+    points_mm: np.ndarray
+    colors_rgb: np.ndarray
+    pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))
+    image_size: tuple[int, int] = (0, 0)
+
+    def __len__(self) -> int:
+        return int(len(self.points_mm))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Rectification:
+    """Rectification maps of both cameras plus the rectified geometry.
+
+    ``rotation_left`` maps left-camera coordinates into the rectified left frame; ``k_rect`` (3×3) is the
+    rectified intrinsics shared by both images; ``baseline_mm`` the distance between the optical centres.
+    """
+
+    size: tuple[int, int]
+    map_left: tuple[np.ndarray, np.ndarray]
+    map_right: tuple[np.ndarray, np.ndarray]
+    rotation_left: np.ndarray
+    k_rect: np.ndarray
+    baseline_mm: float
+
+    @property
+    def focal_px(self) -> float:
+        return float(self.k_rect[0, 0])
+
+
+@dataclass(frozen=True, slots=True)
+class EdgeOptions:
+    """Knobs of the edge extractor (defaults suit the rig's 640×480 / 320×240 cameras).
+
+    ``min_depth_mm``/``max_depth_mm`` bound the points kept (and the disparity search range);
+    ``canny_low``/``canny_high`` are Canny's hysteresis thresholds on the 0…255 grey image;
+    ``window`` is the side of the window an edge pixel takes its foreground disparity from;
+    ``max_points`` caps the points per frame (a uniform subsample beyond that).
+    """
+
+    min_depth_mm: float = 250.0
+    max_depth_mm: float = 5000.0
+    canny_low: float = 40.0
+    canny_high: float = 120.0
+    window: int = 5
+    block_size: int = 5
+    max_points: int = 40000
+
+
+def _matrix(values: tuple[float, ...], rows: int, cols: int) -> np.ndarray:
+    return np.asarray(values, dtype=np.float64).reshape(rows, cols)
+
+
+def _distortion(info: CameraInfo) -> np.ndarray:
+    model = (info.distortion_model or "plumb_bob").lower()
+    if model not in ("plumb_bob", "rational_polynomial", "none", ""):
+        raise ModelError(f"camera {info.frame_id!r}: distortion model must be plumb_bob or "
+                         f"rational_polynomial for stereo edges, found {info.distortion_model!r}")
+    return np.asarray(info.d, dtype=np.float64) if info.d else np.zeros(5)
+
+
+def rectification_for(left: CameraInfo, right: CameraInfo,
+                      right_from_left: RigidTransform | None = None) -> Rectification:
+    """Rectification of a stereo pair from the two ``CameraInfo`` s.
+
+    Uses the ROS rectification (``R``, ``P``) when ``P`` is filled in (the right camera's ``P[0,3]`` =
+    −f·baseline in metres); otherwise computes it with ``cv2.stereoRectify`` from ``right_from_left``
+    (maps left-camera points into the right camera, translation in metres).
+    """
+    if (left.width, left.height) != (right.width, right.height):
+        raise ModelError(f"stereo cameras must have one image size, found {left.width}x{left.height} "
+                         f"and {right.width}x{right.height}")
+    size = (int(left.width), int(left.height))
+    k_l, k_r = _matrix(left.k, 3, 3), _matrix(right.k, 3, 3)
+    d_l, d_r = _distortion(left), _distortion(right)
+    p_l, p_r = _matrix(left.p, 3, 4), _matrix(right.p, 3, 4)
+    if abs(p_l[0, 0]) > 0 and abs(p_r[0, 0]) > 0 and abs(p_r[0, 3]) > 0:
+        r_l, r_r = _matrix(left.r, 3, 3), _matrix(right.r, 3, 3)
+        baseline_mm = abs(p_r[0, 3] / p_r[0, 0]) * 1000.0
+        new_l, new_r = p_l[:, :3], p_r[:, :3]
+    else:
+        if right_from_left is None:
+            raise ModelError(f"camera_info of {left.frame_id!r}/{right.frame_id!r} has no rectified "
+                             "projection P and no left→right transform is known (need /tf_static)")
+        r_l, r_r, new_l, new_r, _, _, _ = cv2.stereoRectify(
+            k_l, d_l, k_r, d_r, size, right_from_left.rotation, right_from_left.translation * 1000.0,
+            flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+        new_l, new_r = new_l[:, :3], new_r[:, :3]
+        baseline_mm = float(np.linalg.norm(right_from_left.translation) * 1000.0)
+    if abs(k_l[0, 0]) <= 0:
+        raise ModelError(f"camera {left.frame_id!r}: camera_info K has no focal length")
+    map_l = cv2.initUndistortRectifyMap(k_l, d_l, r_l, new_l, size, cv2.CV_16SC2)
+    map_r = cv2.initUndistortRectifyMap(k_r, d_r, r_r, new_r, size, cv2.CV_16SC2)
+    return Rectification(size, map_l, map_r, np.asarray(r_l, float), np.asarray(new_l, float), baseline_mm)
+
+
+def to_gray(image: np.ndarray, encoding: str) -> np.ndarray:
+    if image.ndim == 2:
+        return image if image.dtype == np.uint8 else cv2.convertScaleAbs(image, alpha=255.0 / max(
+            float(image.max()), 1.0))
+    code = cv2.COLOR_BGR2GRAY if encoding == "bgr8" else cv2.COLOR_RGB2GRAY
+    return cv2.cvtColor(image, code)
+
+
+def to_rgb(image: np.ndarray, encoding: str) -> np.ndarray:
+    if image.ndim == 2:
+        return cv2.cvtColor(to_gray(image, encoding), cv2.COLOR_GRAY2RGB)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB) if encoding == "bgr8" else image
+
+
+def disparity_sgbm(left_gray: np.ndarray, right_gray: np.ndarray, max_disparity: float,
+                   block_size: int = 5) -> np.ndarray:
+    """Dense disparity (pixels, float32, NaN where unknown) of a rectified pair by semi-global matching."""
+    num = int(np.ceil(max(16.0, max_disparity) / 16.0) * 16)
+    num = min(num, max(16, (left_gray.shape[1] // 2) // 16 * 16))
+    bs = int(block_size) | 1
+    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=num, blockSize=bs, P1=8 * bs * bs,
+                                 P2=32 * bs * bs, disp12MaxDiff=1, preFilterCap=31, uniquenessRatio=10,
+                                 speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    raw = sgbm.compute(left_gray, right_gray)
+    disp = raw.astype(np.float32) / 16.0
+    disp[raw <= 0] = np.nan
+    return disp
+
+
+class EdgeExtractor:
+    """Turns ``StereoFramePair`` s (plus the two ``CameraInfo`` s) into :class:`EdgeFrame` s."""
+
+    def __init__(self, options: EdgeOptions | None = None) -> None:
+        self.options = options or EdgeOptions()
+        self._rect: Rectification | None = None
+        self._rect_key: tuple | None = None
+
+    def rectification(self, left: CameraInfo, right: CameraInfo,
+                      right_from_left: RigidTransform | None = None) -> Rectification:
+        key = (left.width, left.height, left.k, left.d, left.r, left.p, right.k, right.d, right.r, right.p,
+               None if right_from_left is None else tuple(right_from_left.matrix().ravel().round(9)))
+        if self._rect is None or key != self._rect_key:
+            self._rect = rectification_for(left, right, right_from_left)
+            self._rect_key = key
+        return self._rect
+
+    def extract(self, pair: StereoFramePair, rect: Rectification, depth: DepthImage | None = None,
+                rng: np.random.Generator | None = None) -> EdgeFrame:
+        """The 3-D edge points of ``pair`` (``depth``, when given, replaces stereo matching)."""
+        opt = self.options
+        if (pair.width, pair.height) != rect.size:
+            raise ModelError(f"stereo images are {pair.width}x{pair.height} but camera_info says "
+                             f"{rect.size[0]}x{rect.size[1]}")
+        left_rgb = cv2.remap(to_rgb(pair.left, pair.encoding), *rect.map_left, cv2.INTER_LINEAR)
+        left_gray = cv2.cvtColor(left_rgb, cv2.COLOR_RGB2GRAY)
+        f, b = rect.focal_px, rect.baseline_mm
+        if depth is not None:
+            depth_mm = depth.depth_mm()
+            if depth_mm.shape != left_gray.shape:
+                raise ModelError(f"depth image is {depth_mm.shape[1]}x{depth_mm.shape[0]}, stereo images "
+                                 f"{rect.size[0]}x{rect.size[1]}")
+            with np.errstate(divide="ignore", invalid="ignore"):
+                disp = (f * b / depth_mm).astype(np.float32)
+        else:
+            right_gray = cv2.remap(to_gray(pair.right, pair.encoding), *rect.map_right, cv2.INTER_LINEAR)
+            disp = disparity_sgbm(left_gray, right_gray, f * b / opt.min_depth_mm, opt.block_size)
+        # Canny on the colour image (strongest channel gradient): a purple seat on a blue-grey floor has
+        # almost no step in grey.
+        edges = cv2.Canny(cv2.GaussianBlur(left_rgb, (3, 3), 0), opt.canny_low, opt.canny_high,
+                          L2gradient=True)
+        rows, cols = np.nonzero(edges)
+        return self._edge_points(pair, rect, left_rgb, disp, rows, cols, rng)
+
+    def _edge_points(self, pair: StereoFramePair, rect: Rectification, left_rgb: np.ndarray,
+                     disp: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                     rng: np.random.Generator | None) -> EdgeFrame:
+        opt = self.options
+        h, w = disp.shape
+        r = opt.window // 2
+        inside = (rows >= r) & (rows < h - r) & (cols >= r) & (cols < w - r)
+        rows, cols = rows[inside], cols[inside]
+        if len(rows) > opt.max_points:
+            pick = (rng or np.random.default_rng(0)).choice(len(rows), opt.max_points, replace=False)
+            rows, cols = rows[pick], cols[pick]
+        offs = np.arange(-r, r + 1)
+        dr, dc = np.meshgrid(offs, offs, indexing="ij")
+        rr = rows[:, None] + dr.ravel()[None, :]
+        cc = cols[:, None] + dc.ravel()[None, :]
+        window = disp[rr, cc]
+        filled = np.where(np.isfinite(window), window, -np.inf)
+        nearest = filled.max(axis=1)
+        f, b = rect.focal_px, rect.baseline_mm
+        lo_d, hi_d = f * b / opt.max_depth_mm, f * b / opt.min_depth_mm
+        keep = np.isfinite(nearest) & (nearest >= lo_d) & (nearest <= hi_d)
+        rows, cols, rr, cc = rows[keep], cols[keep], rr[keep], cc[keep]
+        filled, nearest = filled[keep], nearest[keep]
+        # The foreground cluster of the window (within 1 px of its nearest disparity): its median, not its
+        # maximum, which would be biased towards the camera by the matching noise.
+        fg = filled >= (nearest[:, None] - 1.0)
+        d = np.nanmedian(np.where(fg, filled, np.nan), axis=1)
+        colours = left_rgb[rr, cc].astype(np.float32)
+        colour = (colours * fg[:, :, None]).sum(axis=1) / np.maximum(fg.sum(axis=1), 1)[:, None]
+        z = f * b / d
+        k = rect.k_rect
+        x = (cols - k[0, 2]) * z / k[0, 0]
+        y = (rows - k[1, 2]) * z / k[1, 1]
+        rectified = np.column_stack([x, y, z])
+        points = rectified @ rect.rotation_left  # Rᵀ·p for each row: back into the left camera frame
+        return EdgeFrame(pair.stamp_ns, pair.left_frame_id, points.astype(np.float32),
+                         np.clip(colour, 0, 255).astype(np.uint8),
+                         np.column_stack([cols, rows]).astype(np.int32), rect.size)

@@ -1,0 +1,212 @@
+"""The input stage shared by the stereo-edge modelers (chair, furniture, box, cylinder).
+
+:class:`StereoEdgeSource` picks its inputs out of the fused stream by message type and frame — the two
+``CameraInfo`` s named by the pairs' ``left_frame_id``/``right_frame_id``, ``StereoFramePair`` s, and a
+``DepthImage`` of the same stamp when the rig has one — and turns at most one pair per
+``frame_interval_s`` into an :class:`~headrig.modelers.edges.EdgeFrame` (camera frame).
+
+Poses are looked up later (:func:`world_from_camera_mm`), when the odometry for that instant has
+arrived; :func:`merge_world` then merges the frames' points in the world frame, voxel-downsampled.
+``fusion.mapping`` (the odometry engineer's world-frame clouds) replaces :func:`voxel_downsample` when it
+lands.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import numpy as np
+
+from headrig.errors import ModelError
+from headrig.fusion.transforms import RigidTransform, TransformBuffer
+from headrig.messages import CameraInfo, DepthImage, StereoFramePair
+from headrig.modelers.edges import EdgeExtractor, EdgeFrame, EdgeOptions
+
+T = TypeVar("T")
+
+
+def options_from(cls: type[T], values: Mapping[str, Any] | None, what: str) -> T:
+    """A modeler's options dataclass from ``context.options``; unknown keys are an error naming them."""
+    values = dict(values or {})
+    names = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ModelError(f"{what} options: unknown key(s) {', '.join(unknown)} "
+                         f"(known: {', '.join(sorted(names))})")
+    converted: dict[str, Any] = {}
+    for key, value in values.items():
+        default = getattr(cls, key, None)
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ModelError(f"{what} option {key} must be true or false, found {value!r}")
+            converted[key] = value
+        elif isinstance(default, int | float) and not isinstance(value, bool):
+            try:
+                converted[key] = type(default)(value)
+            except (TypeError, ValueError):
+                raise ModelError(f"{what} option {key} must be a number, found {value!r}") from None
+        else:
+            converted[key] = value
+    return cls(**converted)
+
+
+@dataclass
+class SourceStats:
+    """What the input stage saw: shown in "cannot model" reasons so the user knows what was missing."""
+
+    pairs_seen: int = 0
+    pairs_used: int = 0
+    pairs_without_camera_info: int = 0
+    depth_images: int = 0
+    failures: list[str] = field(default_factory=list)
+
+    def describe(self) -> str:
+        text = f"{self.pairs_seen} stereo pair(s) seen, {self.pairs_used} used"
+        if self.pairs_without_camera_info:
+            text += f", {self.pairs_without_camera_info} without camera_info"
+        if self.failures:
+            text += f"; last problem: {self.failures[-1]}"
+        return text
+
+
+class StereoEdgeSource:
+    """Feeds on the stream and returns the 3-D edge frames it computed (see module docstring)."""
+
+    def __init__(self, transforms: TransformBuffer, options: EdgeOptions | None = None,
+                 frame_interval_s: float = 0.1, seed: int = 0) -> None:
+        self.transforms = transforms
+        self.extractor = EdgeExtractor(options)
+        self.frame_interval_ns = int(frame_interval_s * 1e9)
+        self.infos: dict[str, CameraInfo] = {}
+        self.stats = SourceStats()
+        self._rng = np.random.default_rng(seed)
+        self._pending: StereoFramePair | None = None
+        self._depths: dict[int, DepthImage] = {}
+        self._last_used_ns: int | None = None
+        self._saw_depth = False
+
+    def feed(self, topic: str, message: Any, log_time_ns: int) -> list[EdgeFrame]:
+        """Take one message; returns the edge frames that became ready (usually none or one)."""
+        if isinstance(message, CameraInfo):
+            self.infos[message.frame_id] = message
+            return []
+        if isinstance(message, DepthImage):
+            self.stats.depth_images += 1
+            self._saw_depth = True
+            self._depths[message.stamp_ns] = message
+            if len(self._depths) > 8:
+                del self._depths[min(self._depths)]
+            if self._pending is not None and self._pending.stamp_ns == message.stamp_ns:
+                return self._process_pending()
+            return []
+        if isinstance(message, StereoFramePair):
+            self.stats.pairs_seen += 1
+            if self._last_used_ns is not None and \
+                    message.stamp_ns - self._last_used_ns < self.frame_interval_ns:
+                return []
+            out = self._process_pending()
+            self._pending = message
+            self._last_used_ns = message.stamp_ns
+            # Without depth images in the stream there is nothing to wait for.
+            if not self._saw_depth or message.stamp_ns in self._depths:
+                out += self._process_pending()
+            return out
+        return []
+
+    def flush(self) -> list[EdgeFrame]:
+        """Process a pair still waiting for its depth image (call at the end of the mode)."""
+        return self._process_pending()
+
+    def _process_pending(self) -> list[EdgeFrame]:
+        pair, self._pending = self._pending, None
+        if pair is None:
+            return []
+        left = self.infos.get(pair.left_frame_id)
+        right = self.infos.get(pair.right_frame_id)
+        if left is None or right is None:
+            self.stats.pairs_without_camera_info += 1
+            return []
+        depth = self._depths.pop(pair.stamp_ns, None)
+        try:
+            right_from_left = None
+            if not any(right.p):
+                right_from_left = self.transforms.lookup(pair.right_frame_id, pair.left_frame_id,
+                                                         pair.stamp_ns)
+            rect = self.extractor.rectification(left, right, right_from_left)
+            frame = self.extractor.extract(pair, rect, depth, self._rng)
+        except (ModelError, LookupError) as exc:
+            self.stats.failures.append(str(exc))
+            return []
+        self.stats.pairs_used += 1
+        return [frame]
+
+
+def world_from_camera_mm(transforms: TransformBuffer, frame_id: str, stamp_ns: int,
+                         world_frame: str = "world") -> RigidTransform | None:
+    """``T_world_camera`` at ``stamp_ns`` with the translation in millimetres, or None if unknown."""
+    try:
+        tf = transforms.lookup(world_frame, frame_id, stamp_ns)
+    except LookupError:
+        return None
+    return RigidTransform(tf.rotation, tf.translation * 1000.0)
+
+
+def voxel_downsample(points: np.ndarray, voxel_mm: float, colors: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
+    """One point per occupied ``voxel_mm`` cube: the mean of the points in it (and of their colours)."""
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) == 0 or voxel_mm <= 0:
+        return p, colors
+    keys = np.floor(p / voxel_mm).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inverse, p)
+    out = sums / counts[:, None]
+    out_colors = None
+    if colors is not None:
+        csum = np.zeros((len(counts), 3))
+        np.add.at(csum, inverse, np.asarray(colors, dtype=np.float64))
+        out_colors = np.clip(csum / counts[:, None], 0, 255).astype(np.uint8)
+    return out, out_colors
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class WorldCloud:
+    """Edge points of several frames merged in the world frame (mm) with where they were seen from.
+
+    ``camera_positions`` / ``view_directions`` (F×3) are the optical centres and optical axes of the
+    frames that had a pose; ``frames_without_pose`` counts the others (left out).
+    """
+
+    points_mm: np.ndarray
+    colors_rgb: np.ndarray
+    camera_positions: np.ndarray
+    view_directions: np.ndarray
+    frames_used: int
+    frames_without_pose: int
+
+
+def merge_world(frames: Sequence[EdgeFrame], transforms: TransformBuffer, voxel_mm: float = 5.0,
+                world_frame: str = "world") -> WorldCloud:
+    """Merge edge frames in the world frame using their poses, voxel-downsampled."""
+    chunks, colours, positions, views = [], [], [], []
+    missing = 0
+    for frame in frames:
+        pose = world_from_camera_mm(transforms, frame.frame_id, frame.stamp_ns, world_frame)
+        if pose is None:
+            missing += 1
+            continue
+        chunks.append(pose.apply(frame.points_mm))
+        colours.append(frame.colors_rgb)
+        positions.append(pose.translation)
+        views.append(pose.rotation[:, 2])
+    if not chunks:
+        empty = np.zeros((0, 3))
+        return WorldCloud(empty, np.zeros((0, 3), np.uint8), empty, empty, 0, missing)
+    points, cols = voxel_downsample(np.vstack(chunks), voxel_mm, np.vstack(colours))
+    assert cols is not None
+    return WorldCloud(points, cols, np.asarray(positions), np.asarray(views), len(chunks), missing)
