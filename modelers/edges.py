@@ -88,6 +88,7 @@ class EdgeOptions:
     window: int = 5
     block_size: int = 5
     max_points: int = 40000
+    match_edges: bool = True
 
 
 def _matrix(values: tuple[float, ...], rows: int, cols: int) -> np.ndarray:
@@ -166,6 +167,126 @@ def disparity_sgbm(left_gray: np.ndarray, right_gray: np.ndarray, max_disparity:
     return disp
 
 
+def colour_gradient(image_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel (gx, gy, magnitude) of the colour channel with the strongest gradient (Sobel 3×3)."""
+    img = image_rgb.astype(np.float32)
+    gx = np.stack([cv2.Sobel(img[:, :, c], cv2.CV_32F, 1, 0, ksize=3) for c in range(3)])
+    gy = np.stack([cv2.Sobel(img[:, :, c], cv2.CV_32F, 0, 1, ksize=3) for c in range(3)])
+    mag = gx * gx + gy * gy
+    best = mag.argmax(axis=0)
+    rows, cols = np.indices(best.shape)
+    return gx[best, rows, cols], gy[best, rows, cols], np.sqrt(mag[best, rows, cols])
+
+
+def _half_windows(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, half: int) -> tuple[np.ndarray, ...]:
+    """Colour patches (3 rows × ``half`` columns) just left and just right of each pixel, flattened."""
+    dr = np.repeat(np.arange(-1, 2), half)
+    dc = np.tile(np.arange(1, half + 1), 3)
+    rr = rows[:, None] + dr[None, :]
+    left = image[rr, cols[:, None] - dc[None, :]].reshape(len(rows), -1)
+    right = image[rr, cols[:, None] + dc[None, :]].reshape(len(rows), -1)
+    return left.astype(np.float32), right.astype(np.float32)
+
+
+def _subpixel_x(mag: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Sub-pixel column of the gradient maximum across each edge pixel (parabola through 3 columns)."""
+    g0 = mag[rows, cols - 1]
+    g1 = mag[rows, cols]
+    g2 = mag[rows, cols + 1]
+    den = g0 - 2 * g1 + g2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        delta = np.where(den < -1e-6, 0.5 * (g0 - g2) / den, 0.0)
+    return cols + np.clip(delta, -0.5, 0.5)
+
+
+def match_edges(left_rgb: np.ndarray, right_rgb: np.ndarray, left_edges: np.ndarray, right_edges: np.ndarray,
+                rows: np.ndarray, cols: np.ndarray, min_disparity: float, max_disparity: float,
+                half: int = 4, max_cost: float = 14.0, uniqueness: float = 1.15) -> np.ndarray:
+    """Sub-pixel disparity of left edge pixels (``rows``, ``cols``) by matching them to right-image edges.
+
+    Block matching puts a silhouette edge of a plain object at the depth of the textured background behind
+    it; matching *edges* does not: for each left edge the candidates are the right edges on the same row
+    within the disparity range with the same orientation, and the cost is the colour difference of the
+    better of the two half-windows beside the edge (the foreground side matches even though the background
+    seen beside it differs between the eyes). A match must beat the best match at another disparity by
+    ``uniqueness``. Near-horizontal edges (no position along the row) are left NaN, as are unmatched ones.
+    """
+    h, w = left_edges.shape
+    out = np.full(len(rows), np.nan, dtype=np.float32)
+    blur_l = cv2.GaussianBlur(left_rgb, (3, 3), 0)
+    blur_r = cv2.GaussianBlur(right_rgb, (3, 3), 0)
+    gxl, gyl, magl = colour_gradient(blur_l)
+    gxr, gyr, magr = colour_gradient(blur_r)
+    margin = half + 1
+    ok = (cols >= margin) & (cols < w - margin) & (rows >= 1) & (rows < h - 1)
+    steep_l = np.abs(gxl[rows, cols]) >= 0.4 * np.maximum(magl[rows, cols], 1e-6)
+    use = np.flatnonzero(ok & steep_l)
+    if len(use) == 0:
+        return out
+    r_rows, r_cols = np.nonzero(right_edges)
+    keep_r = (r_cols >= margin) & (r_cols < w - margin) & (r_rows >= 1) & (r_rows < h - 1)
+    keep_r &= np.abs(gxr[r_rows, r_cols]) >= 0.4 * np.maximum(magr[r_rows, r_cols], 1e-6)
+    r_rows, r_cols = r_rows[keep_r], r_cols[keep_r]
+    if len(r_rows) == 0:
+        return out
+    r_key = r_rows.astype(np.int64) * w + r_cols
+    order = np.argsort(r_key)
+    r_rows, r_cols, r_key = r_rows[order], r_cols[order], r_key[order]
+    lr, lc = rows[use], cols[use]
+    l_key = lr.astype(np.int64) * w + lc
+    lo = np.searchsorted(r_key, l_key - int(np.floor(max_disparity)), side="left")
+    hi = np.searchsorted(r_key, l_key - int(np.ceil(min_disparity)), side="right")
+    counts = np.maximum(hi - lo, 0)
+    if counts.sum() == 0:
+        return out
+    owner = np.repeat(np.arange(len(use)), counts)
+    cand = np.concatenate([np.arange(a, b) for a, b in zip(lo, hi) if b > a]) if len(owner) else owner
+    # Same orientation (either polarity: the background beside a silhouette may differ between the eyes).
+    ul = np.column_stack([gxl[lr, lc], gyl[lr, lc]]) / np.maximum(magl[lr, lc], 1e-6)[:, None]
+    ur = np.column_stack([gxr[r_rows, r_cols], gyr[r_rows, r_cols]]) / np.maximum(
+        magr[r_rows, r_cols], 1e-6)[:, None]
+    cos = np.abs(np.einsum("ij,ij->i", ul[owner], ur[cand]))
+    left_l, left_r = _half_windows(blur_l, lr, lc, half)
+    right_l, right_r = _half_windows(blur_r, r_rows, r_cols, half)
+    cost_a = np.abs(left_l[owner] - right_l[cand]).mean(axis=1)
+    cost_b = np.abs(left_r[owner] - right_r[cand]).mean(axis=1)
+    cost = np.minimum(cost_a, cost_b) + 20.0 * (1.0 - cos)
+    disp = (lc[owner] - r_cols[cand]).astype(np.float32)
+    # Best and runner-up (at a disparity more than 2 px away) per left edge.
+    by = np.lexsort((cost, owner))
+    first = np.ones(len(by), bool)
+    first[1:] = owner[by][1:] != owner[by][:-1]
+    best_idx = by[first]
+    best_owner = owner[best_idx]
+    best_cost = np.full(len(use), np.inf)
+    best_cost[best_owner] = cost[best_idx]
+    best_disp = np.full(len(use), np.nan)
+    best_disp[best_owner] = disp[best_idx]
+    best_cand = np.full(len(use), -1)
+    best_cand[best_owner] = cand[best_idx]
+    far = np.abs(disp - best_disp[owner]) > 2.0
+    runner = np.full(len(use), np.inf)
+    np.minimum.at(runner, owner[far], cost[far])
+    # Mutual best: the right edge's own best left edge must be this one (left-right consistency).
+    by_right = np.lexsort((cost, cand))
+    first_r = np.ones(len(by_right), bool)
+    first_r[1:] = cand[by_right][1:] != cand[by_right][:-1]
+    best_left_of = np.full(len(r_rows), -1)
+    best_left_of[cand[by_right[first_r]]] = owner[by_right[first_r]]
+    mutual = np.zeros(len(use), bool)
+    has = best_cand >= 0
+    mutual[has] = best_left_of[best_cand[has]] == np.flatnonzero(has)
+    good = np.isfinite(best_cost) & (best_cost <= max_cost) & (runner >= uniqueness * best_cost) & mutual
+    g = np.flatnonzero(good)
+    if len(g) == 0:
+        return out
+    xl = _subpixel_x(magl, lr[g], lc[g])
+    j = best_cand[g]
+    xr = _subpixel_x(magr, r_rows[j], r_cols[j])
+    out[use[g]] = (xl - xr).astype(np.float32)
+    return out
+
+
 class EdgeExtractor:
     """Turns ``StereoFramePair`` s (plus the two ``CameraInfo`` s) into :class:`EdgeFrame` s."""
 
@@ -208,19 +329,28 @@ class EdgeExtractor:
         edges = cv2.Canny(cv2.GaussianBlur(left_rgb, (3, 3), 0), opt.canny_low, opt.canny_high,
                           L2gradient=True)
         rows, cols = np.nonzero(edges)
-        return self._edge_points(pair, rect, left_rgb, disp, rows, cols, rng)
+        matched = None
+        if depth is None and opt.match_edges:
+            right_rgb = cv2.remap(to_rgb(pair.right, pair.encoding), *rect.map_right, cv2.INTER_LINEAR)
+            right_edges = cv2.Canny(cv2.GaussianBlur(right_rgb, (3, 3), 0), opt.canny_low, opt.canny_high,
+                                    L2gradient=True)
+            matched = match_edges(left_rgb, right_rgb, edges, right_edges, rows, cols, f * b / opt.max_depth_mm,
+                                  f * b / opt.min_depth_mm)
+        return self._edge_points(pair, rect, left_rgb, disp, rows, cols, rng, matched)
 
     def _edge_points(self, pair: StereoFramePair, rect: Rectification, left_rgb: np.ndarray,
                      disp: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                     rng: np.random.Generator | None) -> EdgeFrame:
+                     rng: np.random.Generator | None, matched: np.ndarray | None = None) -> EdgeFrame:
         opt = self.options
         h, w = disp.shape
         r = opt.window // 2
         inside = (rows >= r) & (rows < h - r) & (cols >= r) & (cols < w - r)
         rows, cols = rows[inside], cols[inside]
+        matched = None if matched is None else matched[inside]
         if len(rows) > opt.max_points:
             pick = (rng or np.random.default_rng(0)).choice(len(rows), opt.max_points, replace=False)
             rows, cols = rows[pick], cols[pick]
+            matched = None if matched is None else matched[pick]
         offs = np.arange(-r, r + 1)
         dr, dc = np.meshgrid(offs, offs, indexing="ij")
         rr = rows[:, None] + dr.ravel()[None, :]
@@ -228,17 +358,25 @@ class EdgeExtractor:
         window = disp[rr, cc]
         filled = np.where(np.isfinite(window), window, -np.inf)
         nearest = filled.max(axis=1)
+        # The window's nearest surface: the median of its disparities within 1 px of the largest (the
+        # largest alone would be biased towards the camera by the matching noise).
+        fg = filled >= (nearest[:, None] - 1.0)
+        with np.errstate(all="ignore"):
+            d = np.where(np.isfinite(nearest), np.nanmedian(np.where(fg, filled, np.nan), axis=1), np.nan)
+        if matched is not None:
+            # Edge-matched disparities where there is one; SGBM's for the rest (near-horizontal edges).
+            d = np.where(np.isfinite(matched), matched, d)
+            fg = np.abs(filled - d[:, None]) <= 1.0
         f, b = rect.focal_px, rect.baseline_mm
         lo_d, hi_d = f * b / opt.max_depth_mm, f * b / opt.min_depth_mm
-        keep = np.isfinite(nearest) & (nearest >= lo_d) & (nearest <= hi_d)
-        rows, cols, rr, cc = rows[keep], cols[keep], rr[keep], cc[keep]
-        filled, nearest = filled[keep], nearest[keep]
-        # The foreground cluster of the window (within 1 px of its nearest disparity): its median, not its
-        # maximum, which would be biased towards the camera by the matching noise.
-        fg = filled >= (nearest[:, None] - 1.0)
-        d = np.nanmedian(np.where(fg, filled, np.nan), axis=1)
+        keep = np.isfinite(d) & (d >= lo_d) & (d <= hi_d)
+        rows, cols, d, rr, cc, fg = rows[keep], cols[keep], d[keep], rr[keep], cc[keep], fg[keep]
+        # Colour of the foreground side: the mean over the window pixels at the chosen depth (the edge
+        # pixel itself when there are none).
+        centre = fg.shape[1] // 2
+        fg[~fg.any(axis=1), centre] = True
         colours = left_rgb[rr, cc].astype(np.float32)
-        colour = (colours * fg[:, :, None]).sum(axis=1) / np.maximum(fg.sum(axis=1), 1)[:, None]
+        colour = (colours * fg[:, :, None]).sum(axis=1) / fg.sum(axis=1)[:, None]
         z = f * b / d
         k = rect.k_rect
         x = (cols - k[0, 2]) * z / k[0, 0]

@@ -23,22 +23,32 @@ ScoreFunction = Callable[[np.ndarray], np.ndarray]
 Constrain = Callable[[np.ndarray], np.ndarray]
 
 
-def resample_indices(weights: np.ndarray) -> np.ndarray:
+def resample_indices(weights: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
     """Indices drawn by filterpy's systematic resampling of normalised ``weights``.
 
-    filterpy walks the cumulative sum with a Python loop and can step past its end when round-off leaves
-    the sum a hair below 1; normalising in float64 and retrying once makes that practically impossible.
+    filterpy draws its offset from numpy's legacy global generator; with ``rng`` that generator is seeded
+    from ``rng`` for the call and restored afterwards, so a modeler gives the same model for the same log
+    without disturbing anyone else's use of the global generator. filterpy walks the cumulative sum with
+    a Python loop and can step past its end when round-off leaves the sum a hair below 1; normalising in
+    float64 and retrying makes that practically impossible.
     """
     w = np.asarray(weights, dtype=np.float64)
     total = w.sum()
     if not np.isfinite(total) or total <= 0:
         return np.arange(len(w))
     w = w / total
-    for _ in range(3):
-        try:
-            return np.asarray(systematic_resample(w), dtype=np.intp)
-        except IndexError:
-            w = w / w.sum()
+    saved = np.random.get_state() if rng is not None else None
+    try:
+        for _ in range(3):
+            if rng is not None:
+                np.random.seed(int(rng.integers(0, 2**32 - 1)))
+            try:
+                return np.asarray(systematic_resample(w), dtype=np.intp)
+            except IndexError:
+                w = w / w.sum()
+    finally:
+        if saved is not None:
+            np.random.set_state(saved)
     return np.argsort(-w)[np.arange(len(w)) % max(1, int(np.count_nonzero(w)))]
 
 
@@ -101,7 +111,7 @@ class ParticleFilter:
             self.best_score = -np.inf
             self._remember_best()
         step_sigma = self.sigma if sigma is None else np.asarray(sigma, dtype=np.float64)
-        keep = resample_indices(score_weights(self.scores, self.sharpness))
+        keep = resample_indices(score_weights(self.scores, self.sharpness), self.rng)
         moved = self.particles[keep] + self.rng.standard_normal(self.particles.shape) * step_sigma
         # The best particle so far survives unjittered (elitism), so the search never gets worse.
         moved[0] = self.best

@@ -23,10 +23,10 @@ from headrig.modelers.particle import maximise
 SCORE_FACTOR = 0.02
 
 
-def soft_score(distances_mm: np.ndarray, axis: int = -1) -> np.ndarray:
-    """``Σ exp(−0.02 d²)`` along ``axis``."""
+def soft_score(distances_mm: np.ndarray, axis: int = -1, factor: float = SCORE_FACTOR) -> np.ndarray:
+    """``Σ exp(−0.02 d²)`` along ``axis`` (``factor`` replaces 0.02 for a wider kernel while annealing)."""
     d = np.asarray(distances_mm)
-    return np.exp(-SCORE_FACTOR * d * d).sum(axis=axis)
+    return np.exp(-factor * d * d).sum(axis=axis)
 
 
 # --------------------------------------------------------------------------- planes
@@ -41,6 +41,7 @@ class Plane:
     inliers: np.ndarray
     score: float
     rms_mm: float
+    band_mm: float = 12.0
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         """Signed distances (mm) of N×3 points from the plane."""
@@ -92,7 +93,7 @@ def plane_from_points_svd(points: np.ndarray, containing: np.ndarray | None = No
 def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int = 40, iterations: int = 25,
                max_points: int = 3000, inlier_mm: float = 12.0, normal_hint: np.ndarray | None = None,
                max_tilt_deg: float | None = None, min_inliers: int = 30,
-               containing: np.ndarray | None = None) -> Plane | None:
+               containing: np.ndarray | None = None, adaptive_band: bool = False) -> Plane | None:
     """The plane segment finder: the plane maximising ``Σ exp(−0.02 d²)`` over ``points`` (N×3 mm).
 
     Particles start from random point triples (so each starts on a plane the data supports) and are
@@ -100,7 +101,9 @@ def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int =
     ``normal_hint`` and ``max_tilt_deg`` only planes whose normal is within that angle of the hint (either
     sign) are considered; with ``containing`` (a direction) only planes containing that direction within
     ``max_tilt_deg`` (default 5°), e.g. vertical planes for walls and furniture fronts. ``None`` if fewer
-    than ``min_inliers`` points support the best plane.
+    than ``min_inliers`` points support the best plane. With ``adaptive_band`` the inlier band widens
+    (up to 3× ``inlier_mm``) to 2.5 robust standard deviations of the points around the plane, so a cloud
+    made thick by depth noise is taken as one plane instead of several slices.
     """
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) < max(3, min_inliers):
@@ -137,25 +140,42 @@ def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int =
         return None
     initial = np.asarray(seeds[:particles])
 
-    def score(p: np.ndarray) -> np.ndarray:
-        d = p[:, :3] @ sample.T - p[:, 3:4]
-        s = soft_score(d, axis=1)
-        return np.where(admissible(p[:, :3]), s, -np.inf)
-
     extent = float(np.ptp(sample, axis=0).max())
     sigma = np.array([0.05, 0.05, 0.05, max(5.0, 0.01 * extent)])
+
     def constrain(p: np.ndarray) -> np.ndarray:
         if axis is not None:
             p = p.copy()
             p[:, :3] -= np.outer(p[:, :3] @ axis, axis)
         return _normalise_plane_particles(p)
 
-    result = maximise(score, initial, sigma, iterations, rng, shrink=0.8,
-                      min_sigma=np.array([0.002, 0.002, 0.002, 0.5]), constrain=constrain, patience=8)
+    # Kernel annealing: with a noisy (thick) cloud a first pass with a kernel about as wide as the
+    # refit band centres the plane in the slab; the paper's exp(−0.02 d²) then sharpens it.
+    params = initial
+    kernels = [5.0] if inlier_mm <= 15.0 else [inlier_mm / 2.0, 5.0]
+    for kernel_mm in kernels:
+        factor = SCORE_FACTOR * (5.0 / kernel_mm) ** 2
+
+        def score(p: np.ndarray, factor: float = factor) -> np.ndarray:
+            d = p[:, :3] @ sample.T - p[:, 3:4]
+            return np.where(admissible(p[:, :3]), soft_score(d, axis=1, factor=factor), -np.inf)
+
+        result = maximise(score, params, sigma, iterations, rng, shrink=0.8,
+                          min_sigma=np.array([0.002, 0.002, 0.002, 0.5]), constrain=constrain, patience=8)
+        params = np.repeat(result.params[None, :], len(initial), axis=0)
+        params[1:] += rng.standard_normal((len(initial) - 1, 4)) * sigma * 0.3
+        params = constrain(params)
     normal, offset = result.params[:3], float(result.params[3])
     # Refit on the inliers of the whole cloud (twice: the refit plane can gather a few more).
+    band = inlier_mm
     for _ in range(2):
-        inliers = np.flatnonzero(np.abs(pts @ normal - offset) < inlier_mm)
+        if adaptive_band:
+            near = pts @ normal - offset
+            near = near[np.abs(near) < 3 * inlier_mm]
+            if len(near) >= min_inliers:
+                mad = float(np.median(np.abs(near - np.median(near)))) * 1.4826
+                band = float(np.clip(2.5 * mad, inlier_mm, 3 * inlier_mm))
+        inliers = np.flatnonzero(np.abs(pts @ normal - offset) < band)
         if len(inliers) < max(3, min_inliers):
             return None
         new_normal, new_offset, _ = plane_from_points_svd(pts[inliers], axis)
@@ -164,11 +184,11 @@ def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int =
         if new_normal @ normal < 0:
             new_normal, new_offset = -new_normal, -new_offset
         normal, offset = new_normal, new_offset
-    inliers = np.flatnonzero(np.abs(pts @ normal - offset) < inlier_mm)
+    inliers = np.flatnonzero(np.abs(pts @ normal - offset) < band)
     if len(inliers) < max(3, min_inliers):
         return None
     rms = float(np.sqrt(np.mean((pts[inliers] @ normal - offset) ** 2)))
-    return Plane(normal, offset, inliers, float(soft_score(pts @ normal - offset)), rms)
+    return Plane(normal, offset, inliers, float(soft_score(pts @ normal - offset)), rms, band)
 
 
 def find_planes(points: np.ndarray, rng: np.random.Generator, max_planes: int = 4, min_inliers: int = 50,
@@ -187,9 +207,26 @@ def find_planes(points: np.ndarray, rng: np.random.Generator, max_planes: int = 
         if plane is None:
             break
         planes.append(Plane(plane.normal, plane.offset_mm, remaining[plane.inliers], plane.score,
-                            plane.rms_mm))
+                            plane.rms_mm, plane.band_mm))
         remaining = np.setdiff1d(remaining, remaining[plane.inliers], assume_unique=True)
     return planes
+
+
+def intersect_rays(origins: np.ndarray, points: np.ndarray, normal: np.ndarray, offset_mm: float
+                   ) -> np.ndarray:
+    """Where the rays from ``origins`` (N×3 or 3) through ``points`` (N×3) meet the plane.
+
+    A stereo point's image position is precise and its depth is not: moving it along its own viewing ray
+    onto a known plane discards the depth error (NaN rows for rays parallel to the plane).
+    """
+    o = np.broadcast_to(np.asarray(origins, dtype=np.float64), np.shape(points))
+    d = np.asarray(points, dtype=np.float64) - o
+    n = np.asarray(normal, dtype=np.float64)
+    denom = d @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (offset_mm - o @ n) / denom
+    t = np.where(np.abs(denom) > 1e-9, t, np.nan)
+    return o + d * t[:, None]
 
 
 def plane_axes(normal: np.ndarray, up: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -241,12 +278,64 @@ def largest_segment(points_2d: np.ndarray, cell_mm: float = 20.0, gap_cells: int
     return np.flatnonzero(point_labels == int(np.argmax(sizes)))
 
 
+def extremal_contour_points(points_2d: np.ndarray, strip_mm: float, isolation_mm: float = 15.0,
+                            min_neighbours: int = 3, depth_mm: float = 6.0) -> np.ndarray:
+    """Indices of the outline points of a 2-D point set: in each ``strip_mm`` strip across x (and across
+    y), the points within ``depth_mm`` of the strip's extreme ends. Interior texture (door gaps, print)
+    is dropped, and a stray cluster only affects its own strips. Isolated points are ignored."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points_2d, dtype=np.float64)
+    if len(p) < 4:
+        return np.arange(len(p))
+    counts = cKDTree(p).query_ball_point(p, isolation_mm, return_length=True)
+    solid = np.flatnonzero(counts > min_neighbours)
+    if len(solid) < 4:
+        solid = np.arange(len(p))
+    q = p[solid]
+    keep = np.zeros(len(q), bool)
+    for along, across in ((0, 1), (1, 0)):
+        strip = np.floor((q[:, across] - q[:, across].min()) / strip_mm).astype(np.int64)
+        n_strips = int(strip.max()) + 1
+        lo = np.full(n_strips, np.inf)
+        hi = np.full(n_strips, -np.inf)
+        np.minimum.at(lo, strip, q[:, along])
+        np.maximum.at(hi, strip, q[:, along])
+        keep |= (q[:, along] <= lo[strip] + depth_mm) | (q[:, along] >= hi[strip] - depth_mm)
+    return solid[keep]
+
+
+def hull_contour_points(points_2d: np.ndarray, band_mm: float, isolation_mm: float = 15.0,
+                        min_neighbours: int = 4) -> np.ndarray:
+    """Indices of the points within ``band_mm`` of the convex hull's boundary (the outline of a convex
+    shape such as a rectangle even where one side is missing). Isolated points (fewer than
+    ``min_neighbours`` within ``isolation_mm``) are ignored so one outlier cannot inflate the hull."""
+    from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+    p = np.asarray(points_2d, dtype=np.float64)
+    if len(p) < 4:
+        return np.arange(len(p))
+    counts = cKDTree(p).query_ball_point(p, isolation_mm, return_length=True)
+    solid = np.flatnonzero(counts > min_neighbours)
+    if len(solid) < 4:
+        solid = np.arange(len(p))
+    try:
+        hull = ConvexHull(p[solid])
+    except QhullError:
+        return solid
+    # hull.equations rows: (nx, ny, c) with n·p + c <= 0 inside; distance to the boundary = min over edges.
+    eq = hull.equations
+    dist = -(p[solid] @ eq[:, :2].T + eq[:, 2])
+    return solid[dist.min(axis=1) <= band_mm]
+
+
 def contour_points(points_2d: np.ndarray, cell_mm: float = 3.0, close_cells: int = 3,
                    band_mm: float | None = None) -> np.ndarray:
     """Indices of the points on the outer contour of a 2-D point set (texture inside is dropped).
 
-    The points are drawn on a ``cell_mm`` grid, closed morphologically and hole-filled; the outer contour
-    of the biggest blob is traced (``cv2.findContours``) and the points within ``band_mm`` of it kept.
+    The points are drawn on a ``cell_mm`` grid, closed morphologically; the outer contour of the biggest
+    blob is traced (``cv2.findContours``) and the points within ``band_mm`` of it kept. (A shape open on
+    one side lets the contour run inside; for convex shapes :func:`hull_contour_points` avoids that.)
     """
     p = np.asarray(points_2d, dtype=np.float64)
     if len(p) < 3:
@@ -320,18 +409,26 @@ def rectangle_outline_distance(points_2d: np.ndarray, params: np.ndarray) -> np.
     return outside - inside
 
 
-def _initial_rectangle(points_2d: np.ndarray, angle_rad: float | None) -> np.ndarray:
-    p = np.asarray(points_2d, dtype=np.float64)
-    if angle_rad is None:
-        (cx, cy), (w, h), deg = cv2.minAreaRect(p.astype(np.float32))
-        return np.array([cx, cy, w, h, np.radians(deg)])
+def _extent_rectangle(p: np.ndarray, angle_rad: float, pct: float) -> np.ndarray:
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     x = p @ np.array([c, s])
     y = p @ np.array([-s, c])
-    x0, x1 = np.percentile(x, [1, 99])
-    y0, y1 = np.percentile(y, [1, 99])
+    x0, x1 = np.percentile(x, [pct, 100 - pct])
+    y0, y1 = np.percentile(y, [pct, 100 - pct])
     mx, my = (x0 + x1) / 2, (y0 + y1) / 2
     return np.array([mx * c - my * s, mx * s + my * c, x1 - x0, y1 - y0, angle_rad])
+
+
+def _initial_rectangles(points_2d: np.ndarray, angle_rad: float | None) -> np.ndarray:
+    """Starting rectangles: the points' extents (trimmed by 1 % and 4 %, so a few outliers do not
+    widen them) along the given angle, or along the minimum-area rectangle's angle; plus that rectangle."""
+    p = np.asarray(points_2d, dtype=np.float64)
+    (cx, cy), (w, h), deg = cv2.minAreaRect(p.astype(np.float32))
+    angle = np.radians(deg) if angle_rad is None else angle_rad
+    starts = [_extent_rectangle(p, angle, pct) for pct in (1.0, 4.0)]
+    if angle_rad is None:
+        starts.append(np.array([cx, cy, w, h, np.radians(deg)]))
+    return np.asarray(starts)
 
 
 def _side_support(points_2d: np.ndarray, params: np.ndarray, tol_mm: float, bins: int = 20
@@ -356,7 +453,7 @@ def _side_support(points_2d: np.ndarray, params: np.ndarray, tol_mm: float, bins
 def find_rectangle(points_2d: np.ndarray, rng: np.random.Generator, *, angle_rad: float | None = None,
                    fix_angle: bool = False, axis_point: tuple[float, float] | None = None,
                    particles: int = 40, iterations: int = 40, max_points: int = 2500,
-                   refine: bool = True) -> Rectangle | None:
+                   refine: bool = True, bottom: float | None = None) -> Rectangle | None:
     """The rectangle finder: the rectangle maximising ``Σ exp(−0.02 d²)``, d = distance to its outline.
 
     Parameters (cx, cy, w, h, angle) are searched by the particle filter, started around the points'
@@ -364,24 +461,21 @@ def find_rectangle(points_2d: np.ndarray, rng: np.random.Generator, *, angle_rad
     keeps the angle; ``axis_point`` (with ``angle_rad``) additionally keeps the centre on the line through
     that point along the rotated y axis (a face's symmetry line), so only the position along the line and
     the size are searched. A final robust least-squares fit on the points near the outline polishes the
-    result to sub-millimetre precision.
+    result to sub-millimetre precision. ``bottom`` (with ``fix_angle`` at angle 0) pins the −y side at that
+    coordinate, e.g. a furniture front standing on the floor.
     """
     pts = np.asarray(points_2d, dtype=np.float64)
     if len(pts) < 8:
         return None
     sample = pts if len(pts) <= max_points else pts[rng.choice(len(pts), max_points, replace=False)]
-    start = _initial_rectangle(sample, angle_rad)
+    starts = _initial_rectangles(sample, angle_rad)
     if axis_point is not None and angle_rad is not None:
-        # Centre constrained to the symmetry line: x' (across the line) fixed at the axis point's.
-        c, s = np.cos(angle_rad), np.sin(angle_rad)
-        ax, ay = axis_point
-        across = ax * c + ay * s
-        along = -start[0] * s + start[1] * c
-        start[0], start[1] = across * c - along * s, across * s + along * c
+        starts[:, :2] = _onto_line(starts[:, :2], axis_point, angle_rad)
+    start = starts[0]
     size = max(float(start[2]), float(start[3]), 1.0)
-    spread = np.array([0.05 * size, 0.05 * size, 0.08 * size, 0.08 * size, 0.05])
-    init = start + rng.standard_normal((particles, 5)) * spread
-    init[0] = start
+    spread = np.array([0.04 * size, 0.04 * size, 0.06 * size, 0.06 * size, 0.04])
+    init = starts[rng.integers(0, len(starts), particles)] + rng.standard_normal((particles, 5)) * spread
+    init[:len(starts)] = starts
     locked_angle = fix_angle or axis_point is not None
     if locked_angle:
         init[:, 4] = start[4]
@@ -395,23 +489,73 @@ def find_rectangle(points_2d: np.ndarray, rng: np.random.Generator, *, angle_rad
             out[:, 4] = start[4]
         if axis_point is not None and angle_rad is not None:
             out[:, :2] = _onto_line(out[:, :2], axis_point, angle_rad)
+        if bottom is not None:
+            out[:, 1] = bottom + out[:, 3] / 2
         return out
 
-    def score(p: np.ndarray) -> np.ndarray:
-        return soft_score(rectangle_outline_distance(sample, p), axis=1)
+    init = constrain(init)
 
     sigma = spread.copy()
     if locked_angle:
         sigma[4] = 0.0
-    result = maximise(score, init, sigma, iterations, rng, shrink=0.88,
-                      min_sigma=np.where(sigma > 0, [0.3, 0.3, 0.3, 0.3, 0.002], 0.0),
-                      constrain=constrain, patience=10)
-    params = result.params
-    if refine:
+    # Anneal the kernel: a wide one first (25 mm) so a side far from its start still pulls, then the
+    # paper's exp(−0.02 d²) (σ = 5 mm) for the final fit.
+    params = init
+    for kernel_mm, share in ((25.0, 0.35), (12.0, 0.25), (5.0, 0.4)):
+        factor = SCORE_FACTOR * (5.0 / kernel_mm) ** 2
+
+        def score(p: np.ndarray, factor: float = factor) -> np.ndarray:
+            return soft_score(rectangle_outline_distance(sample, p), axis=1, factor=factor)
+
+        result = maximise(score, params, sigma * kernel_mm / 25.0 * 2.0, max(4, int(iterations * share)), rng,
+                          shrink=0.85, min_sigma=np.where(sigma > 0, [0.3, 0.3, 0.3, 0.3, 0.002], 0.0),
+                          constrain=constrain, patience=8)
+        best = result.params
+        params = best + rng.standard_normal((particles, 5)) * np.where(sigma > 0, kernel_mm / 10.0, 0.0) * \
+            np.array([1, 1, 1, 1, 0.01])
+        params[0] = best
+        params = constrain(params)
+    params = _scan_sides(sample, best, symmetric_x=axis_point is not None and angle_rad is not None,
+                         fixed_bottom=bottom is not None)
+    if refine and bottom is None:
         params = _refine_rectangle(pts, params, locked_angle, axis_point, angle_rad)
     return Rectangle((float(params[0]), float(params[1])), float(abs(params[2])), float(abs(params[3])),
                      float(params[4]), float(soft_score(rectangle_outline_distance(pts, params)[0])),
                      _side_support(pts, params, tol_mm=10.0))
+
+
+def _scan_sides(points: np.ndarray, params: np.ndarray, symmetric_x: bool, rounds: int = 2,
+                reach: float = 0.35, step_mm: float = 1.0, fixed_bottom: bool = False) -> np.ndarray:
+    """Coordinate ascent on the exact score: each side's offset scanned over ± ``reach`` of the size.
+
+    The particle search can settle on a side stuck to a few stray points; a 1-D scan per side sees the
+    whole range at once. With ``symmetric_x`` the ±x sides move together (centre kept on the symmetry
+    line).
+    """
+    best = np.asarray(params, dtype=np.float64).copy()
+    c, s = np.cos(best[4]), np.sin(best[4])
+    ax, ay = np.array([c, s]), np.array([-s, c])
+    size = max(best[2], best[3], 1.0)
+    shifts = np.arange(-reach * size, reach * size + step_mm, step_mm)
+    for _ in range(rounds):
+        sides = [(1, 0), (0, 1), (0, -1)] if symmetric_x else [(1, 0), (-1, 0), (0, 1), (0, -1)]
+        if fixed_bottom:
+            sides.remove((0, -1))
+        for side in sides:
+            cand = np.repeat(best[None, :], len(shifts), axis=0)
+            if side[0]:
+                if symmetric_x:
+                    cand[:, 2] = best[2] + 2 * shifts
+                else:
+                    cand[:, 2] = best[2] + shifts
+                    cand[:, :2] = best[:2] + np.outer(side[0] * shifts / 2, ax)
+            else:
+                cand[:, 3] = best[3] + shifts
+                cand[:, :2] = best[:2] + np.outer(side[1] * shifts / 2, ay)
+            valid = (cand[:, 2] > 1.0) & (cand[:, 3] > 1.0)
+            scores = np.where(valid, soft_score(rectangle_outline_distance(points, cand), axis=1), -np.inf)
+            best = cand[int(np.argmax(scores))]
+    return best
 
 
 def _onto_line(centres: np.ndarray, axis_point: tuple[float, float], angle_rad: float) -> np.ndarray:

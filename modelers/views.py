@@ -210,3 +210,26 @@ def merge_world(frames: Sequence[EdgeFrame], transforms: TransformBuffer, voxel_
     points, cols = voxel_downsample(np.vstack(chunks), voxel_mm, np.vstack(colours))
     assert cols is not None
     return WorldCloud(points, cols, np.asarray(positions), np.asarray(views), len(chunks), missing)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PosedFrame:
+    """One edge frame's points in the world frame, with the camera centre they were seen from."""
+
+    stamp_ns: int
+    origin_mm: np.ndarray
+    points_mm: np.ndarray
+    colors_rgb: np.ndarray
+    optical_axis: np.ndarray
+
+
+def posed_frames(frames: Sequence[EdgeFrame], transforms: TransformBuffer,
+                 world_frame: str = "world") -> list[PosedFrame]:
+    """The frames that have a pose, transformed into the world frame (no merging)."""
+    out = []
+    for frame in frames:
+        pose = world_from_camera_mm(transforms, frame.frame_id, frame.stamp_ns, world_frame)
+        if pose is not None:
+            out.append(PosedFrame(frame.stamp_ns, pose.translation.copy(), pose.apply(frame.points_mm),
+                                  frame.colors_rgb, pose.rotation[:, 2].copy()))
+    return out
