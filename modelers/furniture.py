@@ -18,6 +18,7 @@ Output keys: ``{"mode": "furniture", "size_mm": [width, depth, height], "depth_a
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,6 +29,7 @@ from headrig.modelers.base import Modeler, ModelingContext, ModelOutput, TopView
 from headrig.modelers.cloud_common import box_mesh, contiguous_extent
 from headrig.modelers.edges import EdgeFrame, EdgeOptions
 from headrig.modelers.planes import (
+    find_plane,
     Plane,
     Rectangle,
     extremal_contour_points,
@@ -35,6 +37,9 @@ from headrig.modelers.planes import (
     find_rectangle,
     intersect_rays,
     largest_segment,
+    merge_slices,
+    plane_from_points_svd,
+    segment_containing,
     plane_axes,
     to_plane_2d,
 )
@@ -45,6 +50,7 @@ from headrig.modelers.views import (
     merge_world,
     options_from,
     posed_frames,
+    refine_plane_over_frames,
 )
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -86,16 +92,20 @@ class FurnitureFit:
 
 def _front_candidates(points: np.ndarray, rng: np.random.Generator, opt: FurnitureOptions
                       ) -> list[tuple[Plane, np.ndarray, np.ndarray, np.ndarray]]:
-    """Vertical plane segments: (plane, member indices, in-plane 2-D coords, (u, v) axes)."""
+    """Vertical plane segments: (plane, member indices, in-plane 2-D coords, (u, v) axes).
+
+    A plain front's edge points are a sparse outline, so a segment bridges gaps up to 250 mm.
+    """
     upright = np.flatnonzero(points[:, 2] > opt.floor_mm)
-    planes = find_planes(points[upright], rng, max_planes=opt.max_planes, min_inliers=opt.min_points,
-                         containing=UP, max_tilt_deg=5.0, inlier_mm=opt.plane_band_mm, adaptive_band=True)
+    planes = merge_slices(find_planes(points[upright], rng, max_planes=opt.max_planes,
+                                      min_inliers=opt.min_points, containing=UP, max_tilt_deg=5.0,
+                                      inlier_mm=opt.plane_band_mm, adaptive_band=True))
     out = []
     for plane in planes:
         members = upright[plane.inliers]
         u, v = plane_axes(plane.normal, UP)
         flat = to_plane_2d(points[members], np.zeros(3), u, v)
-        seg = largest_segment(flat, cell_mm=40.0, gap_cells=2)
+        seg = largest_segment(flat, cell_mm=50.0, gap_cells=5)
         if len(seg) < opt.min_points:
             continue
         span = np.ptp(flat[seg], axis=0)
@@ -107,8 +117,9 @@ def _front_candidates(points: np.ndarray, rng: np.random.Generator, opt: Furnitu
 
 def _gaze_votes(cands: list[tuple[Plane, np.ndarray, np.ndarray, np.ndarray]], cloud: WorldCloud,
                 min_support: int) -> np.ndarray:
-    """For each candidate, how many frames' optical axes hit it first, inside its segment's convex hull
-    (candidates with fewer than ``min_support`` points are not fronts: noise can form thin slabs)."""
+    """For each candidate, how many frames' optical axes hit it first, inside its segment's convex hull and
+    within 60° of its normal (candidates with fewer than ``min_support`` points are not fronts: noise can
+    form thin slabs)."""
     from scipy.spatial import ConvexHull, QhullError
 
     hulls = []
@@ -126,7 +137,9 @@ def _gaze_votes(cands: list[tuple[Plane, np.ndarray, np.ndarray, np.ndarray]], c
         for i, (plane, _, _, axes) in enumerate(cands):
             eq = hulls[i]
             denom = ray @ plane.normal
-            if eq is None or abs(denom) < 1e-6:
+            # A front faces the camera; depth noise smears each edge into a sheet along the rays, which is
+            # a "plane" too, but one the gaze meets at a grazing angle.
+            if eq is None or abs(denom) < 0.5:
                 continue
             t = (plane.offset_mm - eye @ plane.normal) / denom
             if t <= 0:
@@ -138,6 +151,15 @@ def _gaze_votes(cands: list[tuple[Plane, np.ndarray, np.ndarray, np.ndarray]], c
         if hits:
             votes[min(hits)[1]] += 1
     return votes
+
+
+def _gaze_points(plane: Plane, cloud: WorldCloud, u_axis: np.ndarray, v_axis: np.ndarray) -> np.ndarray:
+    """Where the frames' optical axes meet the plane, in its 2-D coordinates."""
+    hits = intersect_rays(cloud.camera_positions, cloud.camera_positions + cloud.view_directions,
+                          plane.normal, plane.offset_mm)
+    ahead = np.einsum("ij,ij->i", hits - cloud.camera_positions, cloud.view_directions) > 0
+    hits = hits[ahead & np.all(np.isfinite(hits), axis=1)]
+    return to_plane_2d(hits, np.zeros(3), u_axis, v_axis)
 
 
 def _side_depth(posed: list[PosedFrame], front: Plane, toward_viewer: np.ndarray, u_axis: np.ndarray,
@@ -198,11 +220,31 @@ def _front_points_2d(posed: list[PosedFrame], plane: Plane, u_axis: np.ndarray, 
     return np.vstack(out) if out else np.zeros((0, 2))
 
 
+def floor_top(points: np.ndarray, rng: np.random.Generator, opt: FurnitureOptions) -> float:
+    """Height below which points belong to the floor: the floor plane's top, as thick as the floor's
+    edge points are noisy (at least ``floor_mm``)."""
+    low = points[points[:, 2] < 400.0]
+    if len(low) < opt.min_points:
+        return opt.floor_mm
+    plane = find_plane(low, rng, normal_hint=UP, max_tilt_deg=5.0, inlier_mm=opt.plane_band_mm,
+                       adaptive_band=True, min_inliers=opt.min_points)
+    if plane is None:
+        return opt.floor_mm
+    level = plane.offset_mm / plane.normal[2]
+    if abs(level) > 150.0:  # not the floor (a low shelf?): keep the default
+        return opt.floor_mm
+    return max(opt.floor_mm, level + plane.band_mm)
+
+
 def fit_furniture(cloud: WorldCloud, posed: list[PosedFrame], rng: np.random.Generator,
                   opt: FurnitureOptions) -> FurnitureFit | str:
     points = cloud.points_mm
     if len(points) < opt.min_points:
         return f"too few 3-D edge points ({len(points)}, need {opt.min_points})"
+    floor = floor_top(points, rng, opt)
+    points = points[points[:, 2] > floor]
+    posed = [dataclasses.replace(f, points_mm=f.points_mm[f.points_mm[:, 2] > floor],
+                                 colors_rgb=f.colors_rgb[f.points_mm[:, 2] > floor]) for f in posed]
     cands = _front_candidates(points, rng, opt)
     if not cands:
         return "no vertical plane segment large enough for a furniture front was found"
@@ -214,6 +256,28 @@ def fit_furniture(cloud: WorldCloud, posed: list[PosedFrame], rng: np.random.Gen
     toward_viewer = plane.normal * float(np.sign((eye @ plane.normal) - plane.offset_mm))
     u_axis, v_axis = plane_axes(toward_viewer, UP)
     origin = np.zeros(3)
+    # The segment the wearer looked at (not merely the biggest), and the plane refitted on it alone.
+    on_plane = plane.distances(points)
+    members = np.flatnonzero(np.abs(on_plane) < plane.band_mm)
+    gaze = _gaze_points(plane, cloud, u_axis, v_axis)
+    seg = segment_containing(to_plane_2d(points[members], origin, u_axis, v_axis), gaze, 50.0, 5)
+    members = members[seg]
+    seg_lo = np.percentile(to_plane_2d(points[members], origin, u_axis, v_axis), 1, axis=0) - 100.0
+    seg_hi = np.percentile(to_plane_2d(points[members], origin, u_axis, v_axis), 99, axis=0) + 100.0
+
+    def in_segment(p: np.ndarray) -> np.ndarray:
+        q = to_plane_2d(p, origin, u_axis, v_axis)
+        return np.all((q >= seg_lo) & (q <= seg_hi), axis=1)
+
+    refit = refine_plane_over_frames(posed, plane.normal, plane.offset_mm, plane.band_mm, in_segment, UP)
+    if refit is not None:
+        normal, offset = refit
+    else:
+        normal, offset, _ = plane_from_points_svd(points[members], UP)
+    plane = Plane(normal, offset, members, plane.score, plane.rms_mm, plane.band_mm)
+    toward_viewer = plane.normal * float(np.sign((eye @ plane.normal) - plane.offset_mm))
+    u_axis, v_axis = plane_axes(toward_viewer, UP)
+    gaze = _gaze_points(plane, cloud, u_axis, v_axis)
     seg_flat = to_plane_2d(points[members], origin, u_axis, v_axis)
     region = (np.percentile(seg_flat, 1, axis=0) - 100.0, np.percentile(seg_flat, 99, axis=0) + 100.0)
     # The front's outline from the frames that face it (oblique views put side-face points beside it).
@@ -222,15 +286,14 @@ def fit_furniture(cloud: WorldCloud, posed: list[PosedFrame], rng: np.random.Gen
     if len(flat) < opt.min_points:
         return f"too few edge points on the front plane ({len(flat)})"
     # Floor texture along the base lies in the front plane's band too: the front's outline is above it.
-    # Floor texture along the base lies in the front plane's band too; the front's outline is above it.
-    flat = flat[flat[:, 1] > opt.floor_mm + 40.0]
-    flat = flat[largest_segment(flat, cell_mm=40.0, gap_cells=2)]
+    flat = flat[flat[:, 1] > floor]
+    flat = flat[segment_containing(flat, gaze, 50.0, 5)]
     if len(flat) < opt.min_points:
         return f"too few edge points on the front plane above the floor ({len(flat)})"
     outline = extremal_contour_points(flat, strip_mm=20.0)
     # Standing on the floor (its sides come down to it): the bottom is the floor, z = 0; its own bottom
     # edge is lost in the floor's texture, and a door gap must not be taken for it.
-    on_floor = float(np.percentile(flat[:, 1], 1)) < opt.floor_mm + 150.0
+    on_floor = float(np.percentile(flat[:, 1], 1)) < floor + 150.0
     rect = find_rectangle(flat[outline], rng, angle_rad=0.0, fix_angle=True,
                           bottom=0.0 if on_floor else None)
     if rect is None:

@@ -102,7 +102,7 @@ def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int =
     sign) are considered; with ``containing`` (a direction) only planes containing that direction within
     ``max_tilt_deg`` (default 5°), e.g. vertical planes for walls and furniture fronts. ``None`` if fewer
     than ``min_inliers`` points support the best plane. With ``adaptive_band`` the inlier band widens
-    (up to 3× ``inlier_mm``) to 2.5 robust standard deviations of the points around the plane, so a cloud
+    (up to 5× ``inlier_mm``) to 2.5 robust standard deviations of the points around the plane, so a cloud
     made thick by depth noise is taken as one plane instead of several slices.
     """
     pts = np.asarray(points, dtype=np.float64)
@@ -171,10 +171,10 @@ def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int =
     for _ in range(2):
         if adaptive_band:
             near = pts @ normal - offset
-            near = near[np.abs(near) < 3 * inlier_mm]
+            near = near[np.abs(near) < 5 * inlier_mm]
             if len(near) >= min_inliers:
                 mad = float(np.median(np.abs(near - np.median(near)))) * 1.4826
-                band = float(np.clip(2.5 * mad, inlier_mm, 3 * inlier_mm))
+                band = float(np.clip(2.5 * mad, inlier_mm, 5 * inlier_mm))
         inliers = np.flatnonzero(np.abs(pts @ normal - offset) < band)
         if len(inliers) < max(3, min_inliers):
             return None
@@ -212,6 +212,39 @@ def find_planes(points: np.ndarray, rng: np.random.Generator, max_planes: int = 
     return planes
 
 
+def plane_inverse_depth(points_cam: np.ndarray, iterations: int = 3) -> tuple[np.ndarray, float] | None:
+    """Plane of N×3 camera-frame points (optical frame, z forward) fitted where stereo noise is isotropic.
+
+    Stereo depth errors lie along the viewing rays and grow with z², so a total-least-squares normal tilts
+    towards the rays. In inverse depth the noise is uniform: ``n·p = ρ`` becomes the linear
+    ``1/z = (nx·x/z + ny·y/z + nz)/ρ``, fitted here by (Huber-reweighted) least squares. Returns
+    (unit normal facing the camera, offset) in the camera frame, or None for a degenerate set.
+    """
+    p = np.asarray(points_cam, dtype=np.float64)
+    p = p[p[:, 2] > 1e-6]
+    if len(p) < 6:
+        return None
+    a = np.column_stack([p[:, 0] / p[:, 2], p[:, 1] / p[:, 2], np.ones(len(p))])
+    w_target = 1.0 / p[:, 2]
+    weights = np.ones(len(p))
+    coef = None
+    for _ in range(max(1, iterations)):
+        sw = np.sqrt(weights)
+        coef, *_ = np.linalg.lstsq(a * sw[:, None], w_target * sw, rcond=None)
+        resid = a @ coef - w_target
+        scale = 1.4826 * float(np.median(np.abs(resid))) + 1e-12
+        r = np.abs(resid) / (1.5 * scale)
+        weights = np.where(r <= 1.0, 1.0, 1.0 / np.maximum(r, 1e-12))
+    assert coef is not None
+    norm = float(np.linalg.norm(coef))
+    if norm < 1e-12:
+        return None
+    normal = coef / norm
+    offset = 1.0 / norm
+    # n·p = ρ with ρ > 0 here, i.e. the normal points away from the camera; flip it to face the camera.
+    return -normal, -offset
+
+
 def intersect_rays(origins: np.ndarray, points: np.ndarray, normal: np.ndarray, offset_mm: float
                    ) -> np.ndarray:
     """Where the rays from ``origins`` (N×3 or 3) through ``points`` (N×3) meet the plane.
@@ -227,6 +260,24 @@ def intersect_rays(origins: np.ndarray, points: np.ndarray, normal: np.ndarray, 
         t = (offset_mm - o @ n) / denom
     t = np.where(np.abs(denom) > 1e-9, t, np.nan)
     return o + d * t[:, None]
+
+
+def merge_slices(planes: list[Plane], max_angle_deg: float = 3.0) -> list[Plane]:
+    """Merge planes that are slices of one noisy slab (parallel, offsets within their bands); the
+    first (strongest) plane of each group keeps its parameters and gathers the others' inliers."""
+    out: list[Plane] = []
+    cos_limit = float(np.cos(np.radians(max_angle_deg)))
+    for plane in planes:
+        for i, kept in enumerate(out):
+            c = float(plane.normal @ kept.normal)
+            offset = plane.offset_mm if c > 0 else -plane.offset_mm
+            if abs(c) >= cos_limit and abs(offset - kept.offset_mm) < kept.band_mm + plane.band_mm:
+                out[i] = Plane(kept.normal, kept.offset_mm, np.union1d(kept.inliers, plane.inliers),
+                               kept.score + plane.score, kept.rms_mm, max(kept.band_mm, plane.band_mm))
+                break
+        else:
+            out.append(plane)
+    return out
 
 
 def plane_axes(normal: np.ndarray, up: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -327,6 +378,50 @@ def hull_contour_points(points_2d: np.ndarray, band_mm: float, isolation_mm: flo
     eq = hull.equations
     dist = -(p[solid] @ eq[:, :2].T + eq[:, 2])
     return solid[dist.min(axis=1) <= band_mm]
+
+
+def segment_labels(points_2d: np.ndarray, cell_mm: float, gap_cells: int) -> np.ndarray:
+    """Connected-region label of each 2-D point (as in :func:`largest_segment`; labels from 1)."""
+    p = np.asarray(points_2d, dtype=np.float64)
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
+    lo = p.min(axis=0)
+    ij = np.floor((p - lo) / cell_mm).astype(np.int64)
+    h, w = int(ij[:, 1].max()) + 1, int(ij[:, 0].max()) + 1
+    if h * w > 25_000_000:
+        return np.ones(len(p), dtype=np.int64)
+    grid = np.zeros((h, w), np.uint8)
+    grid[ij[:, 1], ij[:, 0]] = 255
+    if gap_cells > 0:
+        grid = cv2.dilate(grid, np.ones((2 * gap_cells + 1, 2 * gap_cells + 1), np.uint8))
+    _, labels = cv2.connectedComponents(grid, connectivity=8)
+    return labels[ij[:, 1], ij[:, 0]].astype(np.int64)
+
+
+def segment_containing(points_2d: np.ndarray, targets_2d: np.ndarray, cell_mm: float, gap_cells: int
+                       ) -> np.ndarray:
+    """Indices of the connected region whose convex hull holds most of ``targets_2d`` (e.g. where the
+    wearer's gaze met the plane); the largest region when no hull holds any."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    p = np.asarray(points_2d, dtype=np.float64)
+    labels = segment_labels(p, cell_mm, gap_cells)
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.intp)
+    ids, sizes = np.unique(labels, return_counts=True)
+    best_id, best_key = ids[int(np.argmax(sizes))], (0, 0)
+    t = np.atleast_2d(np.asarray(targets_2d, dtype=np.float64))
+    for lab, size in zip(ids, sizes):
+        if size < 4 or len(t) == 0:
+            continue
+        try:
+            eq = ConvexHull(p[labels == lab]).equations
+        except QhullError:
+            continue
+        inside = int(np.sum(np.all(t @ eq[:, :2].T + eq[:, 2] <= cell_mm, axis=1)))
+        if (inside, size) > best_key and inside > 0:
+            best_id, best_key = lab, (inside, int(size))
+    return np.flatnonzero(labels == best_id)
 
 
 def contour_points(points_2d: np.ndarray, cell_mm: float = 3.0, close_cells: int = 3,

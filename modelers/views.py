@@ -14,7 +14,7 @@ lands.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -221,6 +221,7 @@ class PosedFrame:
     points_mm: np.ndarray
     colors_rgb: np.ndarray
     optical_axis: np.ndarray
+    world_from_camera: RigidTransform | None = None
 
 
 def posed_frames(frames: Sequence[EdgeFrame], transforms: TransformBuffer,
@@ -231,5 +232,50 @@ def posed_frames(frames: Sequence[EdgeFrame], transforms: TransformBuffer,
         pose = world_from_camera_mm(transforms, frame.frame_id, frame.stamp_ns, world_frame)
         if pose is not None:
             out.append(PosedFrame(frame.stamp_ns, pose.translation.copy(), pose.apply(frame.points_mm),
-                                  frame.colors_rgb, pose.rotation[:, 2].copy()))
+                                  frame.colors_rgb, pose.rotation[:, 2].copy(), pose))
     return out
+
+
+def refine_plane_over_frames(posed: Sequence[PosedFrame], normal: np.ndarray, offset_mm: float, band_mm: float,
+                             region: Callable[[np.ndarray], np.ndarray] | None = None,
+                             containing: np.ndarray | None = None, min_points: int = 30
+                             ) -> tuple[np.ndarray, float] | None:
+    """Refit a world plane from each frame's points near it, fitted in that frame's inverse depth (where
+    stereo noise is isotropic, see :func:`~headrig.modelers.planes.plane_inverse_depth`), then combined
+    (normals averaged by support; ``containing`` keeps the normal perpendicular to that direction).
+    ``region`` (world N×3 → bool mask) limits the points to the segment of interest."""
+    from headrig.modelers.planes import plane_inverse_depth
+
+    n0 = np.asarray(normal, dtype=np.float64)
+    normals, anchors, weights = [], [], []
+    for frame in posed:
+        if frame.world_from_camera is None:
+            continue
+        near = np.abs(frame.points_mm @ n0 - offset_mm) < band_mm
+        if region is not None:
+            near &= region(frame.points_mm)
+        if near.sum() < min_points:
+            continue
+        cam = frame.world_from_camera.inverse().apply(frame.points_mm[near])
+        fit = plane_inverse_depth(cam)
+        if fit is None:
+            continue
+        n_cam, rho_cam = fit
+        n_world = frame.world_from_camera.rotation @ n_cam
+        if n_world @ n0 < 0:
+            n_world, rho_cam = -n_world, -rho_cam
+        centroid = frame.points_mm[near].mean(axis=0)
+        rho_world = rho_cam + n_world @ frame.world_from_camera.translation
+        anchors.append(centroid - (n_world @ centroid - rho_world) * n_world)
+        normals.append(n_world)
+        weights.append(float(near.sum()))
+    if not normals:
+        return None
+    w = np.asarray(weights)
+    n = (np.asarray(normals) * w[:, None]).sum(axis=0)
+    if containing is not None:
+        a = np.asarray(containing, dtype=np.float64) / np.linalg.norm(containing)
+        n = n - (n @ a) * a
+    n /= np.linalg.norm(n)
+    rho = float((np.asarray(anchors) @ n * w).sum() / w.sum())
+    return n, rho
