@@ -22,6 +22,7 @@ places to swap when it lands.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import cv2
@@ -30,6 +31,16 @@ import numpy as np
 from headrig.errors import ModelError
 from headrig.fusion.transforms import RigidTransform
 from headrig.messages import CameraInfo, DepthImage, StereoFramePair
+
+
+#: (width, height) of :attr:`EdgeFrame.thumbnail`
+THUMBNAIL_SIZE = (80, 60)
+
+
+def thumbnail_of(gray: np.ndarray) -> np.ndarray:
+    """A small blurred copy of a grey image: cheap to compare between frames."""
+    small = cv2.resize(gray, THUMBNAIL_SIZE, interpolation=cv2.INTER_AREA)
+    return cv2.GaussianBlur(small, (3, 3), 0)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -46,6 +57,8 @@ class EdgeFrame:
     colors_rgb: np.ndarray
     pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))
     image_size: tuple[int, int] = (0, 0)
+    #: the rectified left image, grey, blurred and shrunk to ``THUMBNAIL_SIZE`` (for stillness checks)
+    thumbnail: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(len(self.points_mm))
@@ -209,7 +222,9 @@ def match_edges(left_rgb: np.ndarray, right_rgb: np.ndarray, left_edges: np.ndar
     within the disparity range with the same orientation, and the cost is the colour difference of the
     better of the two half-windows beside the edge (the foreground side matches even though the background
     seen beside it differs between the eyes). A match must beat the best match at another disparity by
-    ``uniqueness``. Near-horizontal edges (no position along the row) are left NaN, as are unmatched ones.
+    ``uniqueness``. The worse half-window still counts a little (0.6×): a one-sided match is the usual
+    way an edge whose partner is hidden in the other image gets matched to a wrong one.
+    Near-horizontal edges (no position along the row) are left NaN, as are unmatched ones.
     """
     h, w = left_edges.shape
     out = np.full(len(rows), np.nan, dtype=np.float32)
@@ -250,7 +265,7 @@ def match_edges(left_rgb: np.ndarray, right_rgb: np.ndarray, left_edges: np.ndar
     right_l, right_r = _half_windows(blur_r, r_rows, r_cols, half)
     cost_a = np.abs(left_l[owner] - right_l[cand]).mean(axis=1)
     cost_b = np.abs(left_r[owner] - right_r[cand]).mean(axis=1)
-    cost = np.minimum(cost_a, cost_b) + 20.0 * (1.0 - cos)
+    cost = np.minimum(cost_a, cost_b) + 0.6 * np.maximum(cost_a, cost_b) + 20.0 * (1.0 - cos)
     disp = (lc[owner] - r_cols[cand]).astype(np.float32)
     # Best and runner-up (at a disparity more than 2 px away) per left edge.
     by = np.lexsort((cost, owner))
@@ -334,9 +349,13 @@ class EdgeExtractor:
             right_rgb = cv2.remap(to_rgb(pair.right, pair.encoding), *rect.map_right, cv2.INTER_LINEAR)
             right_edges = cv2.Canny(cv2.GaussianBlur(right_rgb, (3, 3), 0), opt.canny_low, opt.canny_high,
                                     L2gradient=True)
-            matched = match_edges(left_rgb, right_rgb, edges, right_edges, rows, cols, f * b / opt.max_depth_mm,
+            # Search from zero disparity: limiting the search to the depths wanted would let an edge whose
+            # true match lies outside (the background) take the best wrong match inside. Depths outside
+            # the range are dropped afterwards.
+            matched = match_edges(left_rgb, right_rgb, edges, right_edges, rows, cols, 0.0,
                                   f * b / opt.min_depth_mm)
-        return self._edge_points(pair, rect, left_rgb, disp, rows, cols, rng, matched)
+        frame = self._edge_points(pair, rect, left_rgb, disp, rows, cols, rng, matched)
+        return dataclasses.replace(frame, thumbnail=thumbnail_of(left_gray))
 
     def _edge_points(self, pair: StereoFramePair, rect: Rectification, left_rgb: np.ndarray,
                      disp: np.ndarray, rows: np.ndarray, cols: np.ndarray,
@@ -364,8 +383,16 @@ class EdgeExtractor:
         with np.errstate(all="ignore"):
             d = np.where(np.isfinite(nearest), np.nanmedian(np.where(fg, filled, np.nan), axis=1), np.nan)
         if matched is not None:
-            # Edge-matched disparities where there is one; SGBM's for the rest (near-horizontal edges).
-            d = np.where(np.isfinite(matched), matched, d)
+            # Where SGBM's window is consistent (mostly valid, one surface) SGBM is trusted and an edge
+            # match that disagrees is a mismatch (e.g. its true partner was missed by Canny in the other
+            # image). Elsewhere — silhouettes, plain surfaces SGBM leaves empty — the edge match decides.
+            valid = np.isfinite(window)
+            with np.errstate(all="ignore"):
+                lo = np.where(valid, window, np.inf).min(axis=1)
+            consistent = (valid.sum(axis=1) > valid.shape[1] // 2) & (nearest - lo <= 2.0)
+            agrees = np.abs(matched - d) <= 2.0
+            use = np.isfinite(matched) & (~consistent | agrees)
+            d = np.where(use, matched, d)
             fg = np.abs(filled - d[:, None]) <= 1.0
         f, b = rect.focal_px, rect.baseline_mm
         lo_d, hi_d = f * b / opt.max_depth_mm, f * b / opt.min_depth_mm
