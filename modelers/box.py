@@ -14,8 +14,9 @@ Per hold (a still view, :mod:`headrig.modelers.handheld`):
    bound only.
 
 Composition: the box has three edge lengths; every face shows two of them. The faces are assigned to
-length pairs so that parallel faces agree within 10 % (the paper's constancy), adjacent faces seen
-together share the edge along their common line, and every length is measured by some face. A length
+length pairs so that parallel faces agree within 10 % (the paper's constancy) — a face may be shorter
+than its box length where the hand hid part of it, never longer — adjacent faces seen together share
+the edge along their common line, and every length is measured by some face. A length
 seen only as a lower bound (the bottom hidden in every view) takes the largest bound — the paper's "height
 is the maximum height of all faces" — and the hidden bottom face is the top face's twin.
 
@@ -82,6 +83,10 @@ class Face:
     rect: Rectangle
     symmetry: float
     points: int
+    #: cosine of the angle between the face's normal and the line of sight to it
+    facing: float = 1.0
+    #: which lengths run (roughly) vertically, i.e. can be hidden in part by a hand holding the box
+    vertical: tuple[bool, bool] = (False, False)
 
 
 def _as_posed(hold: Hold) -> list[PosedFrame]:
@@ -99,7 +104,8 @@ def reconstruct_face(hold: Hold, plane: Plane, rng: np.random.Generator, opt: Bo
     normal, offset = refit if refit is not None else (plane.normal, plane.offset_mm)
     if normal @ (-centroid) < 0:  # face the camera
         normal, offset = -normal, -offset
-    if -(normal @ centroid) / np.linalg.norm(centroid) < 0.17:
+    facing = float(-(normal @ centroid) / np.linalg.norm(centroid))
+    if facing < 0.17:
         return None  # seen at a grazing angle (> 80°): not measurable
     u, v = plane_axes(normal, hold.up)
     seg = largest_segment(to_plane_2d(hold.points_mm[plane.inliers], np.zeros(3), u, v), 10.0, 4)
@@ -129,10 +135,10 @@ def reconstruct_face(hold: Hold, plane: Plane, rng: np.random.Generator, opt: Bo
         line_dir = np.array([-sym.normal[1], sym.normal[0]])
         angle = float(np.arctan2(-line_dir[0], line_dir[1]))
         point = (float(sym.normal[0] * sym.offset_mm), float(sym.normal[1] * sym.offset_mm))
-        rect = find_rectangle(outline, rng, angle_rad=angle, axis_point=point, iterations=30)
+        rect = find_rectangle(outline, rng, angle_rad=angle, axis_point=point, iterations=30, containment=1.0)
         sym_score = sym.score
     else:
-        rect = find_rectangle(outline, rng, iterations=30)
+        rect = find_rectangle(outline, rng, iterations=30, containment=1.0)
         sym_score = 0.0 if sym is None else sym.score
     if rect is None or min(rect.width, rect.height) < opt.min_face_mm:
         return None
@@ -141,8 +147,10 @@ def reconstruct_face(hold: Hold, plane: Plane, rng: np.random.Generator, opt: Bo
     centre = rect.center[0] * u + rect.center[1] * v + normal * offset
     s = rect.side_support
     reliable = (min(s[0], s[2]) >= opt.min_side_support, min(s[1], s[3]) >= opt.min_side_support)
+    up = hold.up / np.linalg.norm(hold.up)
+    vertical = (abs(float(ax_x @ up)) > 0.7, abs(float(ax_y @ up)) > 0.7)
     return Face(hold.index, (rect.width, rect.height), reliable, (ax_x, ax_y), normal, centre, rect, sym_score,
-                len(flat))
+                len(flat), facing, vertical)
 
 
 def hold_faces(hold: Hold, rng: np.random.Generator, opt: BoxOptions) -> list[Face]:
@@ -156,8 +164,15 @@ def hold_faces(hold: Hold, rng: np.random.Generator, opt: BoxOptions) -> list[Fa
         face = reconstruct_face(hold, plane, rng, opt)
         if face is not None:
             faces.append(face)
-    faces.sort(key=lambda f: -f.lengths[0] * f.lengths[1])
-    return faces[:opt.max_faces_per_hold]
+    # A convex box shows at most one face per direction in a view: of parallel faces only the best
+    # supported is the box's (a smaller one in front of it is the hand holding it).
+    faces.sort(key=lambda f: -f.points)
+    kept: list[Face] = []
+    for face in faces:
+        if all(abs(face.normal @ k.normal) < np.cos(np.radians(20.0)) for k in kept):
+            kept.append(face)
+    kept.sort(key=lambda f: -f.lengths[0] * f.lengths[1])
+    return kept[:opt.max_faces_per_hold]
 
 
 # --------------------------------------------------------------------------- composition
@@ -190,13 +205,24 @@ def _shared_axis(face: Face, other: Face) -> int | None:
     return int(np.argmax([abs(face.axes[0] @ line), abs(face.axes[1] @ line)]))
 
 
+def face_weight(face: Face) -> float:
+    """How much a face counts (0…1): well-populated faces with all four sides seen count fully; a few
+    stray points that happened to look like a plane count little."""
+    support = float(np.mean(np.minimum(np.asarray(face.rect.side_support) / 0.6, 1.0)))
+    # Seen obliquely, a face's far edges are less certain.
+    view = float(np.clip((face.facing - 0.25) / 0.5, 0.1, 1.0))
+    return float(min(1.0, face.points / 600.0) * support * view)
+
+
 def compose_box(faces: list[Face]) -> BoxComposition | str:
     """Assign faces to the box's three edge lengths (see the module docstring)."""
     if not faces:
         return "no box face was reconstructed"
-    reliable_lengths = [face.lengths[k] for face in faces for k in (0, 1) if face.reliable[k]]
-    all_lengths = [face.lengths[k] for face in faces for k in (0, 1)]
-    candidates = _clusters(reliable_lengths or all_lengths, AGREEMENT / 2)
+    weights = [face_weight(f) for f in faces]
+    good = [f for f, w in zip(faces, weights) if w >= 0.5] or faces
+    # Candidate box lengths: every length of a good face, lower bounds too (an edge hidden in part in
+    # every view is only ever seen as one; its largest bound is then the estimate).
+    candidates = _clusters([face.lengths[k] for face in good for k in (0, 1)], AGREEMENT / 2)
     by_hold: dict[int, list[int]] = {}
     for i, face in enumerate(faces):
         by_hold.setdefault(face.hold, []).append(i)
@@ -210,19 +236,19 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
         for members in by_hold.values():
             shared = {(i, j): (_shared_axis(faces[i], faces[j]), _shared_axis(faces[j], faces[i]))
                       for i in members for j in members if i < j}
-            hold_best: tuple[float, int, tuple[tuple[int, int] | None, ...]] | None = None
+            hold_best: tuple[float, float, tuple[tuple[int, int] | None, ...]] | None = None
             for combo in itertools.product(pairs + [None], repeat=len(members)):  # type: ignore[list-item]
                 ok = True
-                cost, rej = 0.0, 0
+                cost, rej = 0.0, 0.0
                 for face_i, pair in zip(members, combo):
                     if pair is None:
-                        rej += 1
+                        rej += weights[face_i]
                         continue
                     err = _face_error(faces[face_i], d, pair)
                     if err is None:
                         ok = False
                         break
-                    cost += err
+                    cost += weights[face_i] * err
                 if not ok:
                     continue
                 for (i, j), (ki, kj) in shared.items():
@@ -234,12 +260,12 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
                         break
                 if not ok:
                     continue
-                key = (float(rej), cost, combo)
+                key = (rej + cost, cost, combo)
                 if hold_best is None or key[:2] < hold_best[:2]:
                     hold_best = key  # type: ignore[assignment]
             assert hold_best is not None  # rejecting every face is always possible
-            rej_count, cost, combo = hold_best
-            total += cost
+            hold_total, cost, combo = hold_best
+            total += hold_total
             for face_i, pair in zip(members, combo):
                 if pair is None:
                     rejected.append(face_i)
@@ -251,7 +277,7 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
                 covered[pair[k]] = True
         if not all(covered):
             continue
-        key = (len(rejected), total, dims, assignment, rejected)
+        key = (total, len(rejected), dims, assignment, rejected)
         if best is None or key[:2] < best[:2]:
             best = key
     if best is None:
@@ -262,7 +288,9 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
     bounds: list[list[float]] = [[], [], []]
     for i, pair in assignment.items():
         for k in (0, 1):
-            (values if faces[i].reliable[k] else bounds)[pair[k]].append(faces[i].lengths[k])
+            length = faces[i].lengths[k]
+            full = faces[i].reliable[k] and length >= dims[pair[k]] * (1 - AGREEMENT)
+            (values if full else bounds)[pair[k]].append(length)
     out, lower_only = [], []
     for k in range(3):
         if values[k]:
@@ -275,18 +303,32 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
                           (lower_only[0], lower_only[1], lower_only[2]))
 
 
+#: a hand can hide up to this fraction of a face's length
+MAX_HIDDEN = 0.35
+
+
 def _face_error(face: Face, dims: np.ndarray, pair: tuple[int, int]) -> float | None:
-    """Relative misfit of a face to two box lengths; None when a fully seen length is off by more than
-    the paper's 10 % (or a lower bound exceeds its length by more)."""
+    """Misfit of a face to two box lengths (relative units), or None if it cannot be that face.
+
+    A length may not exceed its box length by more than the paper's 10 %. It may fall short: within 10 %
+    that is measurement error; a vertical length may fall further short (up to ``MAX_HIDDEN``) where the
+    hand holding the box from below hid part of the face — allowed, at a price, since a hand shortens a
+    face and never lengthens it. A length already known to be a lower
+    bound (its side barely seen) costs nothing while it stays below its box length.
+    """
     err = 0.0
     for k in (0, 1):
         length, target = face.lengths[k], float(dims[pair[k]])
         rel = (length - target) / target
-        if face.reliable[k]:
-            if abs(rel) > AGREEMENT:
-                return None
+        if rel > AGREEMENT:
+            return None
+        if not face.reliable[k]:
+            err += 0.02 + 0.3 * max(0.0, -rel)  # a bound far below its length is less likely
+        elif rel >= -AGREEMENT:
             err += abs(rel)
-        elif rel > AGREEMENT:
+        elif face.vertical[k] and rel >= -MAX_HIDDEN:
+            err += AGREEMENT + 0.5 * (-rel - AGREEMENT)
+        else:
             return None
     return err
 

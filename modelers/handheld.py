@@ -30,6 +30,7 @@ class HoldView:
     origin_mm: np.ndarray
     points_mm: np.ndarray
     ref_from_camera: RigidTransform
+    colors_rgb: np.ndarray
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -42,6 +43,7 @@ class Hold:
     points_mm: np.ndarray
     up: np.ndarray
     world_from_ref: RigidTransform | None
+    colors_rgb: np.ndarray
 
     def __len__(self) -> int:
         return len(self.views)
@@ -49,7 +51,7 @@ class Hold:
 
 def _near(frame: EdgeFrame, near_mm: float, min_mm: float) -> np.ndarray:
     z = frame.points_mm[:, 2]
-    return frame.points_mm[(z < near_mm) & (z > min_mm)].astype(np.float64)
+    return (z < near_mm) & (z > min_mm)
 
 
 def image_change(a: np.ndarray, b: np.ndarray) -> float:
@@ -72,11 +74,12 @@ def find_holds(frames: Sequence[EdgeFrame], transforms: TransformBuffer, *, near
     prev: tuple[EdgeFrame, np.ndarray] | None = None
     for frame in frames:
         near = _near(frame, near_mm, min_mm)
-        if len(near) < min_points:
+        if near.sum() < min_points:
             prev = None
             continue
         pose = world_from_camera_mm(transforms, frame.frame_id, frame.stamp_ns)
-        common = pose.apply(near) if pose is not None else near
+        near_points = frame.points_mm[near].astype(np.float64)
+        common = pose.apply(near_points) if pose is not None else near_points
         still = False
         if prev is not None and runs:
             before, before_points = prev
@@ -106,10 +109,12 @@ def _merge(index: int, run: list[tuple[EdgeFrame, np.ndarray, RigidTransform | N
             ref_from_cam = ref_pose.inverse() @ pose
         else:
             ref_from_cam = RigidTransform.identity()
-        views.append(HoldView(ref_from_cam.translation.copy(), ref_from_cam.apply(near), ref_from_cam))
+        views.append(HoldView(ref_from_cam.translation.copy(), ref_from_cam.apply(_frame.points_mm[near]),
+                              ref_from_cam, _frame.colors_rgb[near]))
     if ref_pose is not None:
         up = ref_pose.rotation.T @ np.array([0.0, 0.0, 1.0])
     else:
         up = np.array([0.0, -1.0, 0.0])  # no pose: assume a level camera (optical y points down)
     points = np.vstack([v.points_mm for v in views])
-    return Hold(index, ref_frame.stamp_ns, tuple(views), points, up, ref_pose)
+    colors = np.vstack([v.colors_rgb for v in views])
+    return Hold(index, ref_frame.stamp_ns, tuple(views), points, up, ref_pose, colors)

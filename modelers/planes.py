@@ -487,6 +487,30 @@ class Rectangle:
         return np.array([c, s]), np.array([-s, c])
 
 
+def rectangle_signed_distance(points_2d: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """Signed distance of each point to each rectangle's outline (positive outside, negative inside):
+    ``params`` P×5 (cx, cy, w, h, angle) → P×N (mm)."""
+    p = np.asarray(points_2d, dtype=np.float64)
+    prm = np.atleast_2d(params)
+    c, s = np.cos(prm[:, 4:5]), np.sin(prm[:, 4:5])
+    dx = p[None, :, 0] - prm[:, 0:1]
+    dy = p[None, :, 1] - prm[:, 1:2]
+    qx = np.abs(c * dx + s * dy) - 0.5 * prm[:, 2:3]
+    qy = np.abs(-s * dx + c * dy) - 0.5 * prm[:, 3:4]
+    return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
+
+
+def rectangle_score(points_2d: np.ndarray, params: np.ndarray, factor: float = SCORE_FACTOR,
+                    containment: float = 0.0, outside_mm: float = 6.0) -> np.ndarray:
+    """The rectangle likelihood ``Σ exp(−0.02 d²)`` per rectangle, minus ``containment`` per point lying
+    more than ``outside_mm`` outside it (a face's rectangle must contain the face's points)."""
+    d = rectangle_signed_distance(points_2d, params)
+    score = np.exp(-factor * d * d).sum(axis=1)
+    if containment > 0:
+        score = score - containment * (d > outside_mm).sum(axis=1)
+    return score
+
+
 def rectangle_outline_distance(points_2d: np.ndarray, params: np.ndarray) -> np.ndarray:
     """Distance of each point to the outline of each rectangle: ``params`` P×5 (cx, cy, w, h, angle)
     → P×N distances (mm)."""
@@ -548,7 +572,8 @@ def _side_support(points_2d: np.ndarray, params: np.ndarray, tol_mm: float, bins
 def find_rectangle(points_2d: np.ndarray, rng: np.random.Generator, *, angle_rad: float | None = None,
                    fix_angle: bool = False, axis_point: tuple[float, float] | None = None,
                    particles: int = 40, iterations: int = 40, max_points: int = 2500,
-                   refine: bool = True, bottom: float | None = None) -> Rectangle | None:
+                   refine: bool = True, bottom: float | None = None,
+                   containment: float = 0.0) -> Rectangle | None:
     """The rectangle finder: the rectangle maximising ``Σ exp(−0.02 d²)``, d = distance to its outline.
 
     Parameters (cx, cy, w, h, angle) are searched by the particle filter, started around the points'
@@ -557,7 +582,9 @@ def find_rectangle(points_2d: np.ndarray, rng: np.random.Generator, *, angle_rad
     that point along the rotated y axis (a face's symmetry line), so only the position along the line and
     the size are searched. A final robust least-squares fit on the points near the outline polishes the
     result to sub-millimetre precision. ``bottom`` (with ``fix_angle`` at angle 0) pins the −y side at that
-    coordinate, e.g. a furniture front standing on the floor.
+    coordinate, e.g. a furniture front standing on the floor. ``containment`` > 0 charges that much per
+    point left more than 6 mm outside (see :func:`rectangle_score`): for a face whose points all belong
+    inside it, so an occluder's edge across the face (a hand's fingers) is not taken for its side.
     """
     pts = np.asarray(points_2d, dtype=np.float64)
     if len(pts) < 8:
@@ -600,7 +627,7 @@ def find_rectangle(points_2d: np.ndarray, rng: np.random.Generator, *, angle_rad
         factor = SCORE_FACTOR * (5.0 / kernel_mm) ** 2
 
         def score(p: np.ndarray, factor: float = factor) -> np.ndarray:
-            return soft_score(rectangle_outline_distance(sample, p), axis=1, factor=factor)
+            return rectangle_score(sample, p, factor, containment)
 
         result = maximise(score, params, sigma * kernel_mm / 25.0 * 2.0, max(4, int(iterations * share)), rng,
                           shrink=0.85, min_sigma=np.where(sigma > 0, [0.3, 0.3, 0.3, 0.3, 0.002], 0.0),
@@ -611,7 +638,7 @@ def find_rectangle(points_2d: np.ndarray, rng: np.random.Generator, *, angle_rad
         params[0] = best
         params = constrain(params)
     params = _scan_sides(sample, best, symmetric_x=axis_point is not None and angle_rad is not None,
-                         fixed_bottom=bottom is not None)
+                         fixed_bottom=bottom is not None, containment=containment)
     if refine and bottom is None:
         params = _refine_rectangle(pts, params, locked_angle, axis_point, angle_rad)
     return Rectangle((float(params[0]), float(params[1])), float(abs(params[2])), float(abs(params[3])),
@@ -620,7 +647,8 @@ def find_rectangle(points_2d: np.ndarray, rng: np.random.Generator, *, angle_rad
 
 
 def _scan_sides(points: np.ndarray, params: np.ndarray, symmetric_x: bool, rounds: int = 2,
-                reach: float = 0.35, step_mm: float = 1.0, fixed_bottom: bool = False) -> np.ndarray:
+                reach: float = 0.35, step_mm: float = 1.0, fixed_bottom: bool = False,
+                containment: float = 0.0) -> np.ndarray:
     """Coordinate ascent on the exact score: each side's offset scanned over ± ``reach`` of the size.
 
     The particle search can settle on a side stuck to a few stray points; a 1-D scan per side sees the
@@ -648,7 +676,7 @@ def _scan_sides(points: np.ndarray, params: np.ndarray, symmetric_x: bool, round
                 cand[:, 3] = best[3] + shifts
                 cand[:, :2] = best[:2] + np.outer(side[1] * shifts / 2, ay)
             valid = (cand[:, 2] > 1.0) & (cand[:, 3] > 1.0)
-            scores = np.where(valid, soft_score(rectangle_outline_distance(points, cand), axis=1), -np.inf)
+            scores = np.where(valid, rectangle_score(points, cand, containment=containment), -np.inf)
             best = cand[int(np.argmax(scores))]
     return best
 
