@@ -212,6 +212,33 @@ def _subpixel_x(mag: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarr
     return cols + np.clip(delta, -0.5, 0.5)
 
 
+def _bilinear(image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    h, w = image.shape
+    r = np.clip(rows, 0, h - 1.001)
+    c = np.clip(cols, 0, w - 1.001)
+    r0, c0 = np.floor(r).astype(int), np.floor(c).astype(int)
+    fr, fc = r - r0, c - c0
+    return (image[r0, c0] * (1 - fr) * (1 - fc) + image[r0, c0 + 1] * (1 - fr) * fc
+            + image[r0 + 1, c0] * fr * (1 - fc) + image[r0 + 1, c0 + 1] * fr * fc)
+
+
+def subpixel_edges(gx: np.ndarray, gy: np.ndarray, mag: np.ndarray, rows: np.ndarray, cols: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel (row, column) of edge pixels: the gradient magnitude's maximum across the edge, from a
+    parabola through its values one pixel either side along the gradient direction (Devernay's method).
+    Canny's whole pixels are up to half a pixel off the true edge, i.e. ~1 mm at 0.5 m."""
+    m0 = mag[rows, cols]
+    ux = gx[rows, cols] / np.maximum(m0, 1e-6)
+    uy = gy[rows, cols] / np.maximum(m0, 1e-6)
+    before = _bilinear(mag, rows - uy, cols - ux)
+    after = _bilinear(mag, rows + uy, cols + ux)
+    den = before - 2 * m0 + after
+    with np.errstate(divide="ignore", invalid="ignore"):
+        delta = np.where(den < -1e-6, 0.5 * (before - after) / den, 0.0)
+    delta = np.clip(delta, -0.5, 0.5)
+    return rows + delta * uy, cols + delta * ux
+
+
 def match_edges(left_rgb: np.ndarray, right_rgb: np.ndarray, left_edges: np.ndarray, right_edges: np.ndarray,
                 rows: np.ndarray, cols: np.ndarray, min_disparity: float, max_disparity: float,
                 half: int = 4, max_cost: float = 14.0, uniqueness: float = 1.15) -> np.ndarray:
@@ -370,6 +397,8 @@ class EdgeExtractor:
             pick = (rng or np.random.default_rng(0)).choice(len(rows), opt.max_points, replace=False)
             rows, cols = rows[pick], cols[pick]
             matched = None if matched is None else matched[pick]
+        gx, gy, mag = colour_gradient(cv2.GaussianBlur(left_rgb, (3, 3), 0))
+        subpixel: tuple[np.ndarray, np.ndarray] | None = subpixel_edges(gx, gy, mag, rows, cols)
         offs = np.arange(-r, r + 1)
         dr, dc = np.meshgrid(offs, offs, indexing="ij")
         rr = rows[:, None] + dr.ravel()[None, :]
@@ -406,8 +435,13 @@ class EdgeExtractor:
         colour = (colours * fg[:, :, None]).sum(axis=1) / fg.sum(axis=1)[:, None]
         z = f * b / d
         k = rect.k_rect
-        x = (cols - k[0, 2]) * z / k[0, 0]
-        y = (rows - k[1, 2]) * z / k[1, 1]
+        if subpixel is not None:
+            sub_r, sub_c = subpixel
+            sr, sc = sub_r[keep], sub_c[keep]
+        else:
+            sr, sc = rows.astype(np.float64), cols.astype(np.float64)
+        x = (sc - k[0, 2]) * z / k[0, 0]
+        y = (sr - k[1, 2]) * z / k[1, 1]
         rectified = np.column_stack([x, y, z])
         points = rectified @ rect.rotation_left  # Rᵀ·p for each row: back into the left camera frame
         return EdgeFrame(pair.stamp_ns, pair.left_frame_id, points.astype(np.float32),

@@ -553,31 +553,42 @@ def random_box_scene(rng: np.random.Generator, frames_per_face: int = 3, faces: 
     return shots, truth
 
 
-def random_cylinder_scene(rng: np.random.Generator, frames: int = 4) -> tuple[list[Shot], dict[str, Any]]:
-    """A hand-held can held upright and slightly tilted, a hand around its lower part."""
+def random_cylinder_scene(rng: np.random.Generator, frames: int = 3, holds: int = 2
+                          ) -> tuple[list[Shot], dict[str, Any]]:
+    """A hand-held can shown in ``holds`` still views: first gripped from the front around its lower part
+    (the hand hides the bottom), then turned a little and gripped from behind (fingertips at the sides)."""
     radius, height = float(rng.uniform(30, 60)), float(rng.uniform(100, 240))
     colour = tuple(int(x) for x in rng.integers(60, 220, 3))
     eye = np.array([0.0, 0.0, 1500.0])
     cam = look_at(eye, eye + [0.0, 1000.0, -600.0])
     distance = float(rng.uniform(380, 500))
     centre = eye + cam.rotation[:, 2] * distance
-    shots: list[Shot] = []
-    tilt = Rotation.from_rotvec(rng.normal(0, 0.12, 3)).as_matrix()
-    axis = tilt @ np.array([0.0, 0.0, 1.0])
-    base = centre - axis * height / 2
-    can = Cylinder(base, axis, radius, height, colour, 18.0, "object")  # type: ignore[arg-type]
     toward = -cam.rotation[:, 2]
-    side = np.cross(axis, toward)
-    side /= np.linalg.norm(side)
-    front = np.cross(side, axis)
-    r = np.column_stack([side, front, axis])
-    grip_z = float(rng.uniform(0.25, 0.4)) * height
-    hand = Box(base + axis * grip_z + front * (radius + 12), r, np.array([2.2 * radius, 24.0, 70.0]), SKIN_RGB,
-               0.0, "hand")
-    scene = Scene([can, hand, *room(np.random.default_rng(11))])
-    for _ in range(frames):
-        jitter = RigidTransform(Rotation.from_rotvec(rng.normal(0, 0.002, 3)).as_matrix(), rng.normal(0, 1.0, 3))
-        shots.append(Shot(cam @ jitter, scene))
+    shots: list[Shot] = []
+    room_parts = room(np.random.default_rng(11))
+    for k in range(holds):
+        tilt = Rotation.from_rotvec(rng.normal(0, 0.12, 3)).as_matrix()
+        axis = tilt @ np.array([0.0, 0.0, 1.0])
+        base = centre - axis * height / 2
+        can = Cylinder(base, axis, radius, height, colour, 18.0, "object")  # type: ignore[arg-type]
+        side = np.cross(axis, toward)
+        side /= np.linalg.norm(side)
+        front = np.cross(side, axis)
+        r = np.column_stack([side, front, axis])
+        grip_z = float(rng.uniform(0.25, 0.4)) * height
+        if k == 0:  # fingers across the front
+            hand: list[Primitive] = [Box(base + axis * grip_z + front * (radius + 12), r,
+                                         np.array([2.2 * radius, 24.0, 70.0]), SKIN_RGB, 0.0, "hand")]
+        else:  # palm behind, fingertips showing at both sides
+            hand = [Box(base + axis * grip_z - front * (radius + 12), r, np.array([2.0 * radius, 24.0, 80.0]),
+                        SKIN_RGB, 0.0, "hand")]
+            for sgn in (-1.0, 1.0):
+                hand.append(Box(base + axis * grip_z + side * sgn * (radius + 6), r, np.array([12.0, 30.0, 60.0]),
+                                SKIN_RGB, 0.0, "hand"))
+        scene = Scene([can, *hand, *room_parts])
+        for _ in range(frames):
+            jitter = RigidTransform(Rotation.from_rotvec(rng.normal(0, 0.002, 3)).as_matrix(), rng.normal(0, 1.0, 3))
+            shots.append(Shot(cam @ jitter, scene))
     truth = {"mode": "cylinder", "diameter_mm": 2 * radius, "height_mm": height}
     return shots, truth
 
