@@ -62,7 +62,7 @@ class FurnitureOptions:
 
     frame_interval_s: float = 0.2
     voxel_mm: float = 5.0
-    max_planes: int = 6
+    max_planes: int = 8
     min_points: int = 150
     min_front_mm: float = 250.0
     floor_mm: float = 40.0
@@ -99,7 +99,8 @@ def _front_candidates(points: np.ndarray, rng: np.random.Generator, opt: Furnitu
     upright = np.flatnonzero(points[:, 2] > opt.floor_mm)
     planes = merge_slices(find_planes(points[upright], rng, max_planes=opt.max_planes,
                                       min_inliers=opt.min_points, containing=UP, max_tilt_deg=5.0,
-                                      inlier_mm=opt.plane_band_mm, adaptive_band=True))
+                                      inlier_mm=opt.plane_band_mm, adaptive_band=True,
+                                      max_band_mm=2 * opt.plane_band_mm))
     out = []
     for plane in planes:
         members = upright[plane.inliers]

@@ -93,7 +93,8 @@ def plane_from_points_svd(points: np.ndarray, containing: np.ndarray | None = No
 def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int = 40, iterations: int = 25,
                max_points: int = 3000, inlier_mm: float = 12.0, normal_hint: np.ndarray | None = None,
                max_tilt_deg: float | None = None, min_inliers: int = 30,
-               containing: np.ndarray | None = None, adaptive_band: bool = False) -> Plane | None:
+               containing: np.ndarray | None = None, adaptive_band: bool = False,
+               max_band_mm: float | None = None) -> Plane | None:
     """The plane segment finder: the plane maximising ``Σ exp(−0.02 d²)`` over ``points`` (N×3 mm).
 
     Particles start from random point triples (so each starts on a plane the data supports) and are
@@ -102,7 +103,7 @@ def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int =
     sign) are considered; with ``containing`` (a direction) only planes containing that direction within
     ``max_tilt_deg`` (default 5°), e.g. vertical planes for walls and furniture fronts. ``None`` if fewer
     than ``min_inliers`` points support the best plane. With ``adaptive_band`` the inlier band widens
-    (up to 5× ``inlier_mm``) to 2.5 robust standard deviations of the points around the plane, so a cloud
+    (up to ``max_band_mm``, default 5× ``inlier_mm``) to 2.5 robust standard deviations of the points around the plane, so a cloud
     made thick by depth noise is taken as one plane instead of several slices.
     """
     pts = np.asarray(points, dtype=np.float64)
@@ -174,7 +175,7 @@ def find_plane(points: np.ndarray, rng: np.random.Generator, *, particles: int =
             near = near[np.abs(near) < 5 * inlier_mm]
             if len(near) >= min_inliers:
                 mad = float(np.median(np.abs(near - np.median(near)))) * 1.4826
-                band = float(np.clip(2.5 * mad, inlier_mm, 5 * inlier_mm))
+                band = float(np.clip(2.5 * mad, inlier_mm, max_band_mm or 5 * inlier_mm))
         inliers = np.flatnonzero(np.abs(pts @ normal - offset) < band)
         if len(inliers) < max(3, min_inliers):
             return None
