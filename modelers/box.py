@@ -20,7 +20,8 @@ the edge along their common line, and every length is measured by some face. A l
 seen only as a lower bound (the bottom hidden in every view) takes the largest bound — the paper's "height
 is the maximum height of all faces" — and the hidden bottom face is the top face's twin.
 
-Output keys: ``{"mode": "box", "size_mm": [a, b, c]}``, longest first.
+Output keys: ``{"mode": "box", "size_mm": [width, depth, height]}`` as the box was first shown (height
+along its vertical edge); longest first if no face was seen upright.
 """
 
 from __future__ import annotations
@@ -135,10 +136,10 @@ def reconstruct_face(hold: Hold, plane: Plane, rng: np.random.Generator, opt: Bo
         line_dir = np.array([-sym.normal[1], sym.normal[0]])
         angle = float(np.arctan2(-line_dir[0], line_dir[1]))
         point = (float(sym.normal[0] * sym.offset_mm), float(sym.normal[1] * sym.offset_mm))
-        rect = find_rectangle(outline, rng, angle_rad=angle, axis_point=point, iterations=30, containment=1.0)
+        rect = find_rectangle(outline, rng, angle_rad=angle, axis_point=point, iterations=30, containment=0.5)
         sym_score = sym.score
     else:
-        rect = find_rectangle(outline, rng, iterations=30, containment=1.0)
+        rect = find_rectangle(outline, rng, iterations=30, containment=0.5)
         sym_score = 0.0 if sym is None else sym.score
     if rect is None or min(rect.width, rect.height) < opt.min_face_mm:
         return None
@@ -237,7 +238,8 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
             shared = {(i, j): (_shared_axis(faces[i], faces[j]), _shared_axis(faces[j], faces[i]))
                       for i in members for j in members if i < j}
             hold_best: tuple[float, float, tuple[tuple[int, int] | None, ...]] | None = None
-            for combo in itertools.product(pairs + [None], repeat=len(members)):  # type: ignore[list-item]
+            options: list[tuple[int, int] | None] = [*pairs, None]
+            for combo in itertools.product(options, repeat=len(members)):
                 ok = True
                 cost, rej = 0.0, 0.0
                 for face_i, pair in zip(members, combo):
@@ -262,7 +264,7 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
                     continue
                 key = (rej + cost, cost, combo)
                 if hold_best is None or key[:2] < hold_best[:2]:
-                    hold_best = key  # type: ignore[assignment]
+                    hold_best = key
             assert hold_best is not None  # rejecting every face is always possible
             hold_total, cost, combo = hold_best
             total += hold_total
@@ -272,14 +274,14 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
                 else:
                     assignment[face_i] = pair
         covered = [False, False, False]
-        for i, pair in assignment.items():
+        for pair in assignment.values():
             for k in (0, 1):
                 covered[pair[k]] = True
         if not all(covered):
             continue
-        key = (total, len(rejected), dims, assignment, rejected)
-        if best is None or key[:2] < best[:2]:
-            best = key
+        overall = (total, len(rejected), dims, assignment, rejected)
+        if best is None or overall[:2] < best[:2]:
+            best = overall
     if best is None:
         return ("the faces seen do not show all three edge lengths of the box; turn it to show a face "
                 "next to the one shown")
@@ -304,7 +306,7 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
 
 
 #: a hand can hide up to this fraction of a face's length
-MAX_HIDDEN = 0.35
+MAX_HIDDEN = 0.25
 
 
 def _face_error(face: Face, dims: np.ndarray, pair: tuple[int, int]) -> float | None:
@@ -334,6 +336,20 @@ def _face_error(face: Face, dims: np.ndarray, pair: tuple[int, int]) -> float | 
 
 
 # --------------------------------------------------------------------------- the modeler
+
+
+def box_size_order(comp: BoxComposition, faces: list[Face]) -> list[float]:
+    """[width, depth, height] as the box was first shown: height along the vertical edge of the first
+    well-seen upright face, width its horizontal edge, depth the third. Longest first when no face stood
+    upright."""
+    for i in sorted(comp.assignment, key=lambda k: (faces[k].hold, -face_weight(faces[k]))):
+        face, pair = faces[i], comp.assignment[i]
+        if face_weight(face) < 0.5 or face.vertical[0] == face.vertical[1]:
+            continue
+        up, across = (pair[0], pair[1]) if face.vertical[0] else (pair[1], pair[0])
+        third = ({0, 1, 2} - {up, across}).pop()
+        return [comp.dims[across], comp.dims[third], comp.dims[up]]
+    return sorted(comp.dims, reverse=True)
 
 
 class BoxModeler(Modeler):
@@ -375,7 +391,7 @@ class BoxModeler(Modeler):
         return [self._output(composed, faces, holds, stamp)]
 
     def _output(self, comp: BoxComposition, faces: list[Face], holds: list[Hold], stamp: int) -> ModelOutput:
-        size = sorted(comp.dims, reverse=True)
+        size = box_size_order(comp, faces)
         model = {"mode": "box", "size_mm": [round(x, 1) for x in size]}
         # Place the mesh where the box was in the view with the biggest assigned face.
         i = max(comp.assignment, key=lambda k: faces[k].lengths[0] * faces[k].lengths[1])

@@ -19,8 +19,9 @@ first (large vertical planes, points near z = 0), so the primitive is not pulled
 
 Output keys: ``{"mode": "chair", "armrests", "seat_height_mm", "seat_size_mm": [width, depth],
 "back_height_mm", "center_mm": [x, y], "yaw_deg"}``; ``yaw_deg`` is the direction the chair faces (from
-the backrest towards the seat's front edge), counter-clockwise from world x; ``center_mm`` the seat's
-centre; heights from the floor.
+the backrest towards the seat's front edge): 0 = facing +y (north), counter-clockwise positive, as the
+rest of the rig (and the simulator's scenes) count yaws; ``center_mm`` the seat's centre in the world
+frame; heights from the floor.
 """
 
 from __future__ import annotations
@@ -30,13 +31,13 @@ from typing import Any
 
 import numpy as np
 
+from headrig.messages import ModelResult
 from headrig.modelers.base import Modeler, ModelingContext, ModelOutput, TopView
 from headrig.modelers.cloud_common import box_mesh, rotation_about_z, upper_mode
 from headrig.modelers.edges import EdgeFrame, EdgeOptions
 from headrig.modelers.particle import ParticleFilter, maximise, wrap_angle
 from headrig.modelers.planes import find_planes, find_rectangle, largest_segment, plane_axes, to_plane_2d
 from headrig.modelers.views import StereoEdgeSource, merge_world, options_from
-from headrig.messages import ModelResult
 
 #: The abstract primitive, in the chair frame (u forward, v left, z up from the seat top), mm.
 SEAT_HALF = 320.0
@@ -300,6 +301,13 @@ def _measure_parts(pts: np.ndarray, cols: np.ndarray, x: float, y: float, yaw: f
                     (float(cx), float(cy)), yaw_fit, back_u, (fills[0], fills[1]), colors, inside)
 
 
+def yaw_deg_from_forward(forward_rad: float) -> float:
+    """The rig's yaw convention (0 = facing +y / north, counter-clockwise positive, in (−180, 180]) of a
+    facing direction given as an angle from +x."""
+    deg = float(np.degrees(forward_rad)) - 90.0
+    return float(-((-deg + 180.0) % 360.0 - 180.0))
+
+
 class ChairModeler(Modeler):
     """Fits the abstract chair primitive to the 3-D edge points seen while the mode is on."""
 
@@ -334,7 +342,7 @@ class ChairModeler(Modeler):
         rng = np.random.default_rng(self.options.seed)
         fit = fit_chair(cloud.points_mm, cloud.colors_rgb, rng, self.options)
         if isinstance(fit, str):
-            return [self.cannot_model(fit, stamp, points=int(len(cloud.points_mm)))]
+            return [self.cannot_model(fit, stamp, points=len(cloud.points_mm))]
         return [self._output(fit, cloud.points_mm, stamp)]
 
     def _output(self, fit: ChairFit, points: np.ndarray, stamp: int) -> ModelOutput:
@@ -342,21 +350,21 @@ class ChairModeler(Modeler):
                  "seat_size_mm": [round(fit.seat_size_mm[0], 1), round(fit.seat_size_mm[1], 1)],
                  "back_height_mm": round(fit.back_height_mm, 1),
                  "center_mm": [round(fit.center_mm[0], 1), round(fit.center_mm[1], 1)],
-                 "yaw_deg": round(float(np.degrees(fit.yaw_rad)), 2)}
+                 "yaw_deg": round(yaw_deg_from_forward(fit.yaw_rad), 2)}
         r = rotation_about_z(fit.yaw_rad)
         fwd, left = r[:, 0], r[:, 1]
         centre = np.array([fit.center_mm[0], fit.center_mm[1], 0.0])
         w, d = fit.seat_size_mm
         seat_t = 40.0
-        meshes = [box_mesh("chair_seat", centre + [0, 0, fit.seat_height_mm - seat_t / 2], r, (d, w, seat_t),
+        meshes = [box_mesh("chair_seat", centre + np.array([0.0, 0.0, fit.seat_height_mm - seat_t / 2]), r, (d, w, seat_t),
                            fit.colors["seat"])]
         back_h = max(fit.back_height_mm - fit.seat_height_mm, 10.0)
-        meshes.append(box_mesh("chair_back", centre + fwd * (-d / 2 - 20) + [0, 0, fit.seat_height_mm + back_h / 2],
+        meshes.append(box_mesh("chair_back", centre + fwd * (-d / 2 - 20) + np.array([0.0, 0.0, fit.seat_height_mm + back_h / 2]),
                                r, (40.0, w, back_h), fit.colors["back"]))
         outlines = []
         if fit.armrests:
             for side in (1, -1):
-                c = centre + left * side * (w / 2 + 30) + [0, 0, fit.seat_height_mm + 200]
+                c = centre + left * side * (w / 2 + 30) + np.array([0.0, 0.0, fit.seat_height_mm + 200])
                 meshes.append(box_mesh("chair_armrest", c, r, (d, 60.0, 30.0), fit.colors.get("armrests")))
         for mesh in meshes:
             corners = mesh.vertices_mm[[0, 2, 6, 4, 0], :2]

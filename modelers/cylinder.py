@@ -33,7 +33,6 @@ from headrig.modelers.base import Modeler, ModelingContext, ModelOutput, TopView
 from headrig.modelers.cloud_common import cylinder_mesh
 from headrig.modelers.edges import EdgeFrame, EdgeOptions
 from headrig.modelers.handheld import Hold, find_holds
-from headrig.modelers.planes import find_planes
 from headrig.modelers.symmetry import direction_grid, find_symmetry
 from headrig.modelers.views import StereoEdgeSource, options_from
 
@@ -216,7 +215,6 @@ def fit_cylinder(hold: Hold, rng: np.random.Generator, opt: CylinderOptions) -> 
     if found is None:
         return None
     axis0, point0, radius0 = found
-    med = 2.0
     # Refine: select the points near the current cylinder, fit, and again with a narrower band; from
     # the second round on without grazing silhouette points (where stereo is least sure).
     axis, point, radius = axis0, point0, radius0

@@ -2,10 +2,10 @@
 
 This is what the paper's chair, cube and hand-held modelers take as input. Per pair:
 
-1. rectify both images with the ROS ``CameraInfo`` of each camera (``R`` and ``P`` give the rectified
-   geometry; when ``P`` is empty, the left→right transform from ``/tf_static`` is used with
-   ``cv2.stereoRectify``);
-2. dense disparity by semi-global matching (``cv2.StereoSGBM``, 3-way mode) — or a ``DepthImage`` of the
+1. rectify both images (``fusion.calibration`` / ``fusion.stereo``) with the ROS ``CameraInfo`` of each
+   camera (``R`` and ``P`` give the rectified geometry; when ``P`` is empty, the left→right transform from
+   ``/tf_static`` is used with ``cv2.stereoRectify``);
+2. dense disparity by semi-global matching (``fusion.stereo.DenseStereo``) — or a ``DepthImage`` of the
    same stamp, if the rig publishes one;
 3. Canny edges on the rectified left colour image (a colour step with no grey step is an edge too);
 4. each edge pixel takes the disparity of the *nearest* surface in a small window (the median of the
@@ -15,9 +15,8 @@ This is what the paper's chair, cube and hand-held modelers take as input. Per p
    (``camera_left``: z forward, x right, y down), so poses from the transform tree apply directly.
 
 Each edge point keeps the colour of the foreground pixels around it (for chair part colours). Lengths are
-millimetres. The stereo engineer's ``fusion.stereo`` will provide rectification and matching for the
-whole system; the two small functions :func:`rectification_for` and :func:`disparity_sgbm` are the only
-places to swap when it lands.
+millimetres. Rectification and dense matching are ``fusion.stereo`` 's; what is added here is the edge
+matching (:func:`match_edges`) and the per-edge depth and sub-pixel position.
 """
 
 from __future__ import annotations
@@ -28,10 +27,11 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from headrig.errors import ModelError
+from headrig.errors import CalibrationError, ModelError
+from headrig.fusion.calibration import CameraModel, StereoCalibration
+from headrig.fusion.stereo import DenseStereo, StereoRectifier
 from headrig.fusion.transforms import RigidTransform
 from headrig.messages import CameraInfo, DepthImage, StereoFramePair
-
 
 #: (width, height) of :attr:`EdgeFrame.thumbnail`
 THUMBNAIL_SIZE = (80, 60)
@@ -61,27 +61,36 @@ class EdgeFrame:
     thumbnail: np.ndarray | None = None
 
     def __len__(self) -> int:
-        return int(len(self.points_mm))
+        return len(self.points_mm)
 
 
-@dataclass(frozen=True, slots=True, eq=False)
 class Rectification:
-    """Rectification maps of both cameras plus the rectified geometry.
+    """Rectification of the stereo pair (``fusion.stereo.StereoRectifier``) and the geometry edges need.
 
     ``rotation_left`` maps left-camera coordinates into the rectified left frame; ``k_rect`` (3×3) is the
-    rectified intrinsics shared by both images; ``baseline_mm`` the distance between the optical centres.
+    rectified intrinsics; ``baseline_mm`` the distance between the optical centres; ``doffs_px`` the
+    disparity offset (principal points apart; 0 for OpenCV's zero-disparity rectification).
     """
 
-    size: tuple[int, int]
-    map_left: tuple[np.ndarray, np.ndarray]
-    map_right: tuple[np.ndarray, np.ndarray]
-    rotation_left: np.ndarray
-    k_rect: np.ndarray
-    baseline_mm: float
+    def __init__(self, rectifier: StereoRectifier) -> None:
+        self.rectifier = rectifier
+        geometry = rectifier.geometry
+        self.size: tuple[int, int] = rectifier.size
+        self.rotation_left = np.asarray(rectifier.rectification.r1, dtype=np.float64)
+        self.k_rect = np.array([[geometry.focal_px, 0.0, geometry.cx_px], [0.0, geometry.fy_px, geometry.cy_px],
+                                [0.0, 0.0, 1.0]])
+        self.baseline_mm = float(geometry.baseline_m * 1000.0)
+        self.doffs_px = float(geometry.doffs_px)
 
     @property
     def focal_px(self) -> float:
         return float(self.k_rect[0, 0])
+
+    def left(self, image: np.ndarray) -> np.ndarray:
+        return self.rectifier.rectify_left(image)
+
+    def right(self, image: np.ndarray) -> np.ndarray:
+        return self.rectifier.rectify_right(image)
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,51 +113,33 @@ class EdgeOptions:
     match_edges: bool = True
 
 
-def _matrix(values: tuple[float, ...], rows: int, cols: int) -> np.ndarray:
-    return np.asarray(values, dtype=np.float64).reshape(rows, cols)
-
-
-def _distortion(info: CameraInfo) -> np.ndarray:
-    model = (info.distortion_model or "plumb_bob").lower()
-    if model not in ("plumb_bob", "rational_polynomial", "none", ""):
-        raise ModelError(f"camera {info.frame_id!r}: distortion model must be plumb_bob or "
-                         f"rational_polynomial for stereo edges, found {info.distortion_model!r}")
-    return np.asarray(info.d, dtype=np.float64) if info.d else np.zeros(5)
-
-
 def rectification_for(left: CameraInfo, right: CameraInfo,
                       right_from_left: RigidTransform | None = None) -> Rectification:
-    """Rectification of a stereo pair from the two ``CameraInfo`` s.
+    """Rectification of a stereo pair from the two ``CameraInfo`` s (``fusion.calibration``).
 
-    Uses the ROS rectification (``R``, ``P``) when ``P`` is filled in (the right camera's ``P[0,3]`` =
-    −f·baseline in metres); otherwise computes it with ``cv2.stereoRectify`` from ``right_from_left``
-    (maps left-camera points into the right camera, translation in metres).
+    Uses the published ROS rectification (``R``, ``P``) when ``P`` is filled in; otherwise computes it
+    (``cv2.stereoRectify``) from ``right_from_left``, the transform mapping left-camera points into the
+    right camera (translation in metres, from ``/tf_static``).
     """
     if (left.width, left.height) != (right.width, right.height):
         raise ModelError(f"stereo cameras must have one image size, found {left.width}x{left.height} "
                          f"and {right.width}x{right.height}")
-    size = (int(left.width), int(left.height))
-    k_l, k_r = _matrix(left.k, 3, 3), _matrix(right.k, 3, 3)
-    d_l, d_r = _distortion(left), _distortion(right)
-    p_l, p_r = _matrix(left.p, 3, 4), _matrix(right.p, 3, 4)
-    if abs(p_l[0, 0]) > 0 and abs(p_r[0, 0]) > 0 and abs(p_r[0, 3]) > 0:
-        r_l, r_r = _matrix(left.r, 3, 3), _matrix(right.r, 3, 3)
-        baseline_mm = abs(p_r[0, 3] / p_r[0, 0]) * 1000.0
-        new_l, new_r = p_l[:, :3], p_r[:, :3]
-    else:
-        if right_from_left is None:
-            raise ModelError(f"camera_info of {left.frame_id!r}/{right.frame_id!r} has no rectified "
-                             "projection P and no left→right transform is known (need /tf_static)")
-        r_l, r_r, new_l, new_r, _, _, _ = cv2.stereoRectify(
-            k_l, d_l, k_r, d_r, size, right_from_left.rotation, right_from_left.translation * 1000.0,
-            flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
-        new_l, new_r = new_l[:, :3], new_r[:, :3]
-        baseline_mm = float(np.linalg.norm(right_from_left.translation) * 1000.0)
-    if abs(k_l[0, 0]) <= 0:
-        raise ModelError(f"camera {left.frame_id!r}: camera_info K has no focal length")
-    map_l = cv2.initUndistortRectifyMap(k_l, d_l, r_l, new_l, size, cv2.CV_16SC2)
-    map_r = cv2.initUndistortRectifyMap(k_r, d_r, r_r, new_r, size, cv2.CV_16SC2)
-    return Rectification(size, map_l, map_r, np.asarray(r_l, float), np.asarray(new_l, float), baseline_mm)
+    try:
+        if any(right.p) and abs(right.p[3]) + abs(right.p[7]) > 0:
+            calibration = StereoCalibration.from_camera_infos(left, right)
+        else:
+            if right_from_left is None:
+                raise ModelError(f"camera_info of {left.frame_id!r}/{right.frame_id!r} has no rectified "
+                                 "projection P and no left→right transform is known (need /tf_static)")
+            cams = [CameraModel(info.width, info.height, np.asarray(info.k).reshape(3, 3),
+                                np.asarray(info.d if info.d else (0.0,) * 5), info.distortion_model or "plumb_bob",
+                                name) for info, name in ((left, "left"), (right, "right"))]
+            calibration = StereoCalibration(cams[0], cams[1], right_from_left.rotation,
+                                            right_from_left.translation)
+        return Rectification(StereoRectifier(calibration))
+    except (ValueError, CalibrationError) as exc:
+        raise ModelError(f"stereo calibration from camera_info {left.frame_id!r}/{right.frame_id!r}: "
+                         f"{exc}") from None
 
 
 def to_gray(image: np.ndarray, encoding: str) -> np.ndarray:
@@ -167,17 +158,12 @@ def to_rgb(image: np.ndarray, encoding: str) -> np.ndarray:
 
 def disparity_sgbm(left_gray: np.ndarray, right_gray: np.ndarray, max_disparity: float,
                    block_size: int = 5) -> np.ndarray:
-    """Dense disparity (pixels, float32, NaN where unknown) of a rectified pair by semi-global matching."""
+    """Dense disparity (pixels, float32, NaN where unknown) of a rectified pair: ``fusion.stereo``'s
+    semi-global matcher with enough disparities for ``max_disparity``."""
     num = int(np.ceil(max(16.0, max_disparity) / 16.0) * 16)
     num = min(num, max(16, (left_gray.shape[1] // 2) // 16 * 16))
-    bs = int(block_size) | 1
-    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=num, blockSize=bs, P1=8 * bs * bs,
-                                 P2=32 * bs * bs, disp12MaxDiff=1, preFilterCap=31, uniquenessRatio=10,
-                                 speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
-    raw = sgbm.compute(left_gray, right_gray)
-    disp = raw.astype(np.float32) / 16.0
-    disp[raw <= 0] = np.nan
-    return disp
+    return DenseStereo(num_disparities=num, block_size=int(block_size) | 1, pre_filter_cap=31).compute(
+        left_gray, right_gray)
 
 
 def colour_gradient(image_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -353,7 +339,7 @@ class EdgeExtractor:
         if (pair.width, pair.height) != rect.size:
             raise ModelError(f"stereo images are {pair.width}x{pair.height} but camera_info says "
                              f"{rect.size[0]}x{rect.size[1]}")
-        left_rgb = cv2.remap(to_rgb(pair.left, pair.encoding), *rect.map_left, cv2.INTER_LINEAR)
+        left_rgb = rect.left(to_rgb(pair.left, pair.encoding))
         left_gray = cv2.cvtColor(left_rgb, cv2.COLOR_RGB2GRAY)
         f, b = rect.focal_px, rect.baseline_mm
         if depth is not None:
@@ -362,10 +348,10 @@ class EdgeExtractor:
                 raise ModelError(f"depth image is {depth_mm.shape[1]}x{depth_mm.shape[0]}, stereo images "
                                  f"{rect.size[0]}x{rect.size[1]}")
             with np.errstate(divide="ignore", invalid="ignore"):
-                disp = (f * b / depth_mm).astype(np.float32)
+                disp = (f * b / depth_mm - rect.doffs_px).astype(np.float32)
         else:
-            right_gray = cv2.remap(to_gray(pair.right, pair.encoding), *rect.map_right, cv2.INTER_LINEAR)
-            disp = disparity_sgbm(left_gray, right_gray, f * b / opt.min_depth_mm, opt.block_size)
+            right_gray = rect.right(to_gray(pair.right, pair.encoding))
+            disp = disparity_sgbm(left_gray, right_gray, f * b / opt.min_depth_mm - rect.doffs_px, opt.block_size)
         # Canny on the colour image (strongest channel gradient): a purple seat on a blue-grey floor has
         # almost no step in grey.
         edges = cv2.Canny(cv2.GaussianBlur(left_rgb, (3, 3), 0), opt.canny_low, opt.canny_high,
@@ -373,14 +359,14 @@ class EdgeExtractor:
         rows, cols = np.nonzero(edges)
         matched = None
         if depth is None and opt.match_edges:
-            right_rgb = cv2.remap(to_rgb(pair.right, pair.encoding), *rect.map_right, cv2.INTER_LINEAR)
+            right_rgb = rect.right(to_rgb(pair.right, pair.encoding))
             right_edges = cv2.Canny(cv2.GaussianBlur(right_rgb, (3, 3), 0), opt.canny_low, opt.canny_high,
                                     L2gradient=True)
             # Search from zero disparity: limiting the search to the depths wanted would let an edge whose
             # true match lies outside (the background) take the best wrong match inside. Depths outside
             # the range are dropped afterwards.
             matched = match_edges(left_rgb, right_rgb, edges, right_edges, rows, cols, 0.0,
-                                  f * b / opt.min_depth_mm)
+                                  f * b / opt.min_depth_mm - rect.doffs_px)
         frame = self._edge_points(pair, rect, left_rgb, disp, rows, cols, rng, matched)
         return dataclasses.replace(frame, thumbnail=thumbnail_of(left_gray))
 
@@ -424,7 +410,7 @@ class EdgeExtractor:
             d = np.where(use, matched, d)
             fg = np.abs(filled - d[:, None]) <= 1.0
         f, b = rect.focal_px, rect.baseline_mm
-        lo_d, hi_d = f * b / opt.max_depth_mm, f * b / opt.min_depth_mm
+        lo_d, hi_d = f * b / opt.max_depth_mm - rect.doffs_px, f * b / opt.min_depth_mm - rect.doffs_px
         keep = np.isfinite(d) & (d >= lo_d) & (d <= hi_d)
         rows, cols, d, rr, cc, fg = rows[keep], cols[keep], d[keep], rr[keep], cc[keep], fg[keep]
         # Colour of the foreground side: the mean over the window pixels at the chosen depth (the edge
@@ -433,7 +419,7 @@ class EdgeExtractor:
         fg[~fg.any(axis=1), centre] = True
         colours = left_rgb[rr, cc].astype(np.float32)
         colour = (colours * fg[:, :, None]).sum(axis=1) / fg.sum(axis=1)[:, None]
-        z = f * b / d
+        z = f * b / (d + rect.doffs_px)
         k = rect.k_rect
         if subpixel is not None:
             sub_r, sub_c = subpixel

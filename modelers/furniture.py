@@ -29,18 +29,18 @@ from headrig.modelers.base import Modeler, ModelingContext, ModelOutput, TopView
 from headrig.modelers.cloud_common import box_mesh, contiguous_extent
 from headrig.modelers.edges import EdgeFrame, EdgeOptions
 from headrig.modelers.planes import (
-    find_plane,
     Plane,
     Rectangle,
     extremal_contour_points,
+    find_plane,
     find_planes,
     find_rectangle,
     intersect_rays,
     largest_segment,
     merge_slices,
+    plane_axes,
     plane_from_points_svd,
     segment_containing,
-    plane_axes,
     to_plane_2d,
 )
 from headrig.modelers.views import (
@@ -339,7 +339,7 @@ class FurnitureModeler(Modeler):
         posed = posed_frames(self.frames, self.context.transforms)
         fit = fit_furniture(cloud, posed, np.random.default_rng(self.options.seed), self.options)
         if isinstance(fit, str):
-            return [self.cannot_model(fit, stamp, points=int(len(cloud.points_mm)))]
+            return [self.cannot_model(fit, stamp, points=len(cloud.points_mm))]
         return [self._output(fit, cloud, stamp)]
 
     def _output(self, fit: FurnitureFit, cloud: WorldCloud, stamp: int) -> ModelOutput:

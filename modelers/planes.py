@@ -316,12 +316,12 @@ def largest_segment(points_2d: np.ndarray, cell_mm: float = 20.0, gap_cells: int
     h, w = int(ij[:, 1].max()) + 1, int(ij[:, 0].max()) + 1
     if h * w > 25_000_000:
         return np.arange(len(p))
-    grid = np.zeros((h, w), np.uint8)
+    grid: np.ndarray = np.zeros((h, w), np.uint8)
     grid[ij[:, 1], ij[:, 0]] = 255
     if gap_cells > 0:
         kernel = np.ones((2 * gap_cells + 1, 2 * gap_cells + 1), np.uint8)
         grid = cv2.dilate(grid, kernel)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(grid, connectivity=8)
+    count, labels, _stats, _ = cv2.connectedComponentsWithStats(grid, connectivity=8)
     if count <= 2:
         return np.arange(len(p))
     point_labels = labels[ij[:, 1], ij[:, 0]]
@@ -391,7 +391,7 @@ def segment_labels(points_2d: np.ndarray, cell_mm: float, gap_cells: int) -> np.
     h, w = int(ij[:, 1].max()) + 1, int(ij[:, 0].max()) + 1
     if h * w > 25_000_000:
         return np.ones(len(p), dtype=np.int64)
-    grid = np.zeros((h, w), np.uint8)
+    grid: np.ndarray = np.zeros((h, w), np.uint8)
     grid[ij[:, 1], ij[:, 0]] = 255
     if gap_cells > 0:
         grid = cv2.dilate(grid, np.ones((2 * gap_cells + 1, 2 * gap_cells + 1), np.uint8))
@@ -443,7 +443,7 @@ def contour_points(points_2d: np.ndarray, cell_mm: float = 3.0, close_cells: int
     h, w = int(ij[:, 1].max()) + pad + 1, int(ij[:, 0].max()) + pad + 1
     if h * w > 16_000_000:
         return np.arange(len(p))
-    grid = np.zeros((h, w), np.uint8)
+    grid: np.ndarray = np.zeros((h, w), np.uint8)
     grid[ij[:, 1], ij[:, 0]] = 255
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_cells + 1, 2 * close_cells + 1))
     grid = cv2.morphologyEx(grid, cv2.MORPH_CLOSE, kernel)

@@ -31,6 +31,8 @@ from headrig.messages import (
     TransformBatch,
 )
 
+RGB = tuple[int, ...]
+
 #: head → left camera optical frame (x right, y down, z forward) rotation, REP-103 head (x fwd, y left).
 R_HEAD_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 SKIN_RGB = (214, 160, 128)
@@ -46,7 +48,7 @@ class Box:
     center_mm: np.ndarray
     rotation: np.ndarray
     size_mm: np.ndarray
-    color_rgb: tuple[int, int, int]
+    color_rgb: RGB
     texture_mm: float = 0.0
     name: str = "box"
 
@@ -89,7 +91,7 @@ class Cylinder:
     axis: np.ndarray
     radius_mm: float
     height_mm: float
-    color_rgb: tuple[int, int, int]
+    color_rgb: RGB
     texture_mm: float = 0.0
     name: str = "cylinder"
 
@@ -147,7 +149,7 @@ class Quad:
     u: np.ndarray
     v: np.ndarray
     half_mm: tuple[float, float]
-    color_rgb: tuple[int, int, int]
+    color_rgb: RGB
     texture_mm: float = 150.0
     name: str = "quad"
 
@@ -274,7 +276,7 @@ class StereoRig:
         return TransformBatch(tuple(out), static=True)
 
 
-def look_at(eye_mm: Sequence[float], target_mm: Sequence[float], roll_deg: float = 0.0) -> RigidTransform:
+def look_at(eye_mm: Sequence[float] | np.ndarray, target_mm: Sequence[float] | np.ndarray, roll_deg: float = 0.0) -> RigidTransform:
     """World pose (mm) of an optical camera at ``eye`` looking at ``target`` with world z up."""
     eye, target = np.asarray(eye_mm, float), np.asarray(target_mm, float)
     z = target - eye
@@ -319,8 +321,8 @@ def noisy_depth(depth_mm: np.ndarray, rig: StereoRig, rng: np.random.Generator, 
     with np.errstate(divide="ignore"):
         disp = fb / depth_mm
     # Matching errors are correlated over the matching window: smooth white noise, rescale to sigma.
-    noise = cv2.GaussianBlur(rng.normal(0.0, 1.0, disp.shape).astype(np.float32), (0, 0), 1.5)
-    noise *= sigma_px / max(float(noise.std()), 1e-9)
+    raw = cv2.GaussianBlur(rng.normal(0.0, 1.0, disp.shape).astype(np.float32), (0, 0), 1.5)
+    noise = raw * (sigma_px / max(float(raw.std()), 1e-9))
     disp = disp + noise
     bad = rng.random(disp.shape) < outlier_fraction
     disp[bad] = rng.uniform(1.0, fb / 250.0, int(bad.sum()))
@@ -384,14 +386,15 @@ def _yaw(deg: float) -> np.ndarray:
 
 
 def chair(center_xy_mm: tuple[float, float], yaw_deg: float, *, seat_height_mm: float, seat_size_mm:
-          tuple[float, float], back_height_mm: float, armrests: bool, color_seat: tuple[int, int, int],
-          color_back: tuple[int, int, int], color_arms: tuple[int, int, int] = (90, 60, 40),
+          tuple[float, float], back_height_mm: float, armrests: bool, color_seat: RGB,
+          color_back: RGB, color_arms: RGB = (90, 60, 40),
           seat_thickness_mm: float = 50.0, leg_mm: float = 40.0, armrest_height_mm: float = 220.0,
           texture_mm: float = 0.0) -> tuple[list[Primitive], dict[str, Any]]:
     """An abstract chair of boxes: seat slab, four legs, backrest slab at the rear, optional armrests.
 
     ``yaw_deg`` is the direction the chair faces (from the backrest towards the front edge), counter-
-    clockwise from world x. ``back_height_mm`` is the top of the backrest above the floor.
+    clockwise from world x; the ground truth reports it the rig's way (0 = facing +y). ``back_height_mm``
+    is the top of the backrest above the floor.
     """
     w, d = seat_size_mm
     r = _yaw(yaw_deg)
@@ -399,30 +402,30 @@ def chair(center_xy_mm: tuple[float, float], yaw_deg: float, *, seat_height_mm: 
     c = np.array([center_xy_mm[0], center_xy_mm[1], 0.0])
     t = seat_thickness_mm
     h = seat_height_mm
-    parts: list[Primitive] = [Box(c + [0, 0, h - t / 2], r, np.array([d, w, t]), color_seat, texture_mm, "seat")]
+    parts: list[Primitive] = [Box(c + np.array([0, 0, h - t / 2]), r, np.array([d, w, t]), color_seat, texture_mm, "seat")]
     leg_h = h - t
     for sf in (-1, 1):
         for sl in (-1, 1):
-            p = c + fwd * sf * (d / 2 - leg_mm / 2) + left * sl * (w / 2 - leg_mm / 2) + [0, 0, leg_h / 2]
+            p = c + fwd * sf * (d / 2 - leg_mm / 2) + left * sl * (w / 2 - leg_mm / 2) + np.array([0.0, 0.0, leg_h / 2])
             parts.append(Box(p, r, np.array([leg_mm, leg_mm, leg_h]), color_seat, 0.0, "leg"))
     back_t = 40.0
     back_h = back_height_mm - h
-    parts.append(Box(c - fwd * (d / 2 - back_t / 2) + [0, 0, h + back_h / 2], r, np.array([back_t, w, back_h]),
+    parts.append(Box(c - fwd * (d / 2 - back_t / 2) + np.array([0.0, 0.0, h + back_h / 2]), r, np.array([back_t, w, back_h]),
                      color_back, texture_mm, "back"))
     if armrests:
         arm_w, arm_t = 60.0, 30.0
         for sl in (-1, 1):
             y = sl * (w / 2 + arm_w / 2)
             z = h + armrest_height_mm
-            parts.append(Box(c + left * y + [0, 0, z - arm_t / 2], r, np.array([d, arm_w, arm_t]), color_arms, 0.0,
+            parts.append(Box(c + left * y + np.array([0.0, 0.0, z - arm_t / 2]), r, np.array([d, arm_w, arm_t]), color_arms, 0.0,
                              "armrest"))
-            post = c + fwd * (d / 2 - 30.0) + left * y + [0, 0, (h - t + z - arm_t) / 2]
+            post = c + fwd * (d / 2 - 30.0) + left * y + np.array([0.0, 0.0, (h - t + z - arm_t) / 2])
             parts.append(Box(post, r, np.array([40.0, 40.0, z - arm_t - (h - t)]), color_arms, 0.0, "armpost"))
-            rear = c - fwd * (d / 2 - 30.0) + left * y + [0, 0, (h - t + z - arm_t) / 2]
+            rear = c - fwd * (d / 2 - 30.0) + left * y + np.array([0.0, 0.0, (h - t + z - arm_t) / 2])
             parts.append(Box(rear, r, np.array([40.0, 40.0, z - arm_t - (h - t)]), color_arms, 0.0, "armpost"))
     truth = {"mode": "chair", "armrests": armrests, "seat_height_mm": h, "seat_size_mm": [w, d],
              "back_height_mm": back_height_mm, "center_mm": [center_xy_mm[0], center_xy_mm[1]],
-             "yaw_deg": yaw_deg}
+             "yaw_deg": float(-((-(yaw_deg - 90.0) + 180.0) % 360.0 - 180.0))}
     return parts, truth
 
 
@@ -452,7 +455,7 @@ def random_chair_scene(rng: np.random.Generator, armrests: bool, frames: int = 4
 
 
 def furniture(rng: np.random.Generator, width_mm: float, depth_mm: float, height_mm: float, yaw_deg: float,
-              center_xy_mm: tuple[float, float], color: tuple[int, int, int]) -> tuple[list[Primitive], dict]:
+              center_xy_mm: tuple[float, float], color: RGB) -> tuple[list[Primitive], dict]:
     """A cabinet: a box whose front (+x of its yaw) carries door gaps and two handles."""
     r = _yaw(yaw_deg)
     fwd, left = r[:, 0], r[:, 1]
@@ -462,10 +465,10 @@ def furniture(rng: np.random.Generator, width_mm: float, depth_mm: float, height
     dark = tuple(int(x * 0.55) for x in color)
     # A vertical door gap in the middle and a horizontal one at 30 % height: texture-like edges inside.
     parts.append(Box(front + fwd * 1.0, r, np.array([4.0, 6.0, height_mm * 0.9]), dark, 0.0, "gap"))  # type: ignore
-    parts.append(Box(front + fwd * 1.0 + [0, 0, -0.2 * height_mm], r, np.array([4.0, width_mm * 0.9, 6.0]), dark,
+    parts.append(Box(front + fwd * 1.0 + np.array([0.0, 0.0, -0.2 * height_mm]), r, np.array([4.0, width_mm * 0.9, 6.0]), dark,
                      0.0, "gap"))
     for sl in (-1, 1):
-        parts.append(Box(front + fwd * 12 + left * sl * 60 + [0, 0, 0.05 * height_mm], r,
+        parts.append(Box(front + fwd * 12 + left * sl * 60 + np.array([0.0, 0.0, 0.05 * height_mm]), r,
                          np.array([24.0, 20.0, 120.0]), (60, 60, 60), 0.0, "handle"))
     truth = {"mode": "furniture", "size_mm": [width_mm, depth_mm, height_mm]}
     return parts, truth
@@ -480,7 +483,7 @@ def random_furniture_scene(rng: np.random.Generator, see_side: bool, frames: int
     cx = float(rng.uniform(-800, 800))
     cy = wall_y - depth / 2 - (1.0 if against_wall else rng.uniform(200, 600))
     colour = tuple(int(x) for x in rng.integers(90, 200, 3))
-    parts, truth = furniture(rng, width, depth, height, -90.0, (cx, cy), colour)  # type: ignore[arg-type]
+    parts, truth = furniture(rng, width, depth, height, -90.0, (cx, cy), colour)
     scene = Scene(room(rng) + parts)
     front_y = cy - depth / 2
     shots = []
@@ -525,7 +528,7 @@ def random_box_scene(rng: np.random.Generator, frames_per_face: int = 3, faces: 
     a, b, c = float(rng.uniform(120, 320)), float(rng.uniform(60, 250)), float(rng.uniform(150, 330))
     colour = tuple(int(x) for x in rng.integers(60, 220, 3))
     eye = np.array([0.0, 0.0, 1500.0])
-    cam = look_at(eye, eye + [0.0, 1000.0, -500.0])
+    cam = look_at(eye, eye + np.array([0.0, 1000.0, -500.0]))
     distance = float(rng.uniform(420, 560))
     centre = eye + cam.rotation[:, 2] * distance
     shots: list[Shot] = []
@@ -543,13 +546,13 @@ def random_box_scene(rng: np.random.Generator, frames_per_face: int = 3, faces: 
         else:
             # Finally tip the top towards the camera.
             rot = Rotation.from_rotvec(cam.rotation[:, 0] * np.radians(top_tip_deg)).as_matrix() @ upright
-        box = Box(centre.copy(), rot, np.array([a, b, c]), colour, 25.0, "object")  # type: ignore[arg-type]
+        box = Box(centre.copy(), rot, np.array([a, b, c]), colour, 25.0, "object")
         hand = hand_for(box, toward, rng)
         scene = Scene([box, *hand, *room(np.random.default_rng(7))])
         for _ in range(frames_per_face):
             jitter = RigidTransform(Rotation.from_rotvec(rng.normal(0, 0.002, 3)).as_matrix(), rng.normal(0, 1.0, 3))
             shots.append(Shot(cam @ jitter, scene))
-    truth = {"mode": "box", "size_mm": sorted([a, b, c], reverse=True)}
+    truth = {"mode": "box", "size_mm": [a, b, c], "size_sorted_mm": sorted([a, b, c])}
     return shots, truth
 
 
@@ -560,7 +563,7 @@ def random_cylinder_scene(rng: np.random.Generator, frames: int = 3, holds: int 
     radius, height = float(rng.uniform(30, 60)), float(rng.uniform(100, 240))
     colour = tuple(int(x) for x in rng.integers(60, 220, 3))
     eye = np.array([0.0, 0.0, 1500.0])
-    cam = look_at(eye, eye + [0.0, 1000.0, -600.0])
+    cam = look_at(eye, eye + np.array([0.0, 1000.0, -600.0]))
     distance = float(rng.uniform(380, 500))
     centre = eye + cam.rotation[:, 2] * distance
     toward = -cam.rotation[:, 2]
@@ -570,7 +573,7 @@ def random_cylinder_scene(rng: np.random.Generator, frames: int = 3, holds: int 
         tilt = Rotation.from_rotvec(rng.normal(0, 0.12, 3)).as_matrix()
         axis = tilt @ np.array([0.0, 0.0, 1.0])
         base = centre - axis * height / 2
-        can = Cylinder(base, axis, radius, height, colour, 18.0, "object")  # type: ignore[arg-type]
+        can = Cylinder(base, axis, radius, height, colour, 18.0, "object")
         side = np.cross(axis, toward)
         side /= np.linalg.norm(side)
         front = np.cross(side, axis)
