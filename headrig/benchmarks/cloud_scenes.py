@@ -464,7 +464,7 @@ def furniture(rng: np.random.Generator, width_mm: float, depth_mm: float, height
     front = c + fwd * depth_mm / 2
     dark = tuple(int(x * 0.55) for x in color)
     # A vertical door gap in the middle and a horizontal one at 30 % height: texture-like edges inside.
-    parts.append(Box(front + fwd * 1.0, r, np.array([4.0, 6.0, height_mm * 0.9]), dark, 0.0, "gap"))  # type: ignore
+    parts.append(Box(front + fwd * 1.0, r, np.array([4.0, 6.0, height_mm * 0.9]), dark, 0.0, "gap"))
     parts.append(Box(front + fwd * 1.0 + np.array([0.0, 0.0, -0.2 * height_mm]), r, np.array([4.0, width_mm * 0.9, 6.0]), dark,
                      0.0, "gap"))
     for sl in (-1, 1):
