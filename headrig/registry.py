@@ -60,11 +60,16 @@ BENCHES: dict[str, str] = {
     "stereo": "headrig.benchmarks.stereo:run",
     "sim": "headrig.sim.bench:run",
     "articulated": "headrig.benchmarks.articulated:run",
+    "modelers_cloud": "headrig.benchmarks.modelers_cloud:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
 MODELERS: dict[str, str] = {
     "articulated": "headrig.modelers.articulated:ArticulatedModeler",
+    "chair": "headrig.modelers.chair:ChairModeler",
+    "furniture": "headrig.modelers.furniture:FurnitureModeler",
+    "box": "headrig.modelers.box:BoxModeler",
+    "cylinder": "headrig.modelers.cylinder:CylinderModeler",
 }
 
 #: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this

@@ -231,9 +231,11 @@ def _seat_level(u: np.ndarray, v: np.ndarray, z: np.ndarray, back_u: float, h_gu
         if at.sum() < 10:
             continue
         central = np.mean(np.abs(v[at]) < 130)
-        above = (u > back_u + 60) & (u < back_u + 750) & (np.abs(v) < 150) & (z > level + 50) & \
+        # The sitter's space over the seat (up to its front edge: the level's own extent forward).
+        front = float(np.percentile(u[at], 95))
+        above = (u > back_u + 60) & (u < front - 20) & (np.abs(v) < 150) & (z > level + 50) & \
             (z < level + 220)
-        if central >= 0.08 and above.sum() <= 0.3 * at.sum():
+        if central >= 0.08 and above.sum() <= 0.5 * at.sum():
             qualifying.append((level, int(at.sum())))
     if not qualifying:
         return None
