@@ -108,7 +108,7 @@ def test_rectangle_finder_with_clutter(seed: int) -> None:
     rng = np.random.default_rng(seed)
     w, h, ang = rng.uniform(80, 400), rng.uniform(80, 400), rng.uniform(-np.pi, np.pi)
     pts = np.vstack([rectangle_outline(rng, w, h, 1500, ang, (30.0, -20.0)),
-                     rng.uniform(-60, 60, (400, 2)) + (30.0, -20.0)])  # texture inside
+                     rng.uniform(-60, 60, (400, 2)) + np.array([30.0, -20.0])])  # texture inside
     rect = find_rectangle(pts, rng)
     assert rect is not None
     assert sorted([rect.width, rect.height]) == pytest.approx(sorted([w, h]), abs=1.0)
