@@ -276,7 +276,12 @@ def _measure_parts(pts: np.ndarray, cols: np.ndarray, x: float, y: float, yaw: f
     yaw_fit = float(np.arctan2(fwd[1], fwd[0]))
     cx, cy = rect.center
     u, v = _chair_frame(pts, cx, cy, yaw_fit)
-    back_u = float(np.median(u[behind])) if behind.any() else -depth / 2
+    # The backrest rises from the seat's rear edge: the densest depth of the points just behind it.
+    rear = (u > -depth / 2 - 150) & (u < -depth / 2 + 80) & (np.abs(v) < width / 2 + 40) & (z > seat_top + 100)
+    if rear.sum() < 15:
+        return f"no backrest found behind the seat ({int(rear.sum())} points); is it a stool?"
+    mode = upper_mode(-u[rear], bandwidth=10.0, min_fraction=0.5)
+    back_u = -mode if mode is not None else float(np.median(u[rear]))
     back_slab = (np.abs(u - back_u) < 70) & (np.abs(v) < width / 2 + 40) & (z > seat_top + 60) & \
         (z < seat_top + BACK_Z[1])
     if back_slab.sum() < 15:

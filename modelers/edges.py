@@ -395,17 +395,15 @@ class EdgeExtractor:
         nearest = filled.max(axis=1)
         # The window's nearest surface: the median of its disparities within 1 px of the largest (the
         # largest alone would be biased towards the camera by the matching noise).
+        # The window's nearest surface: the median of its disparities within 1 px of the largest (the
+        # largest alone would be biased towards the camera by the matching noise).
         fg = filled >= (nearest[:, None] - 1.0)
         valid = np.isfinite(window)
         with np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows give NaN, as intended
             lo = np.where(valid, window, np.inf).min(axis=1)
-            # One surface in the window (mostly valid, little spread): the median of all of it, unbiased
-            # on a slanted or curved surface; at a depth step the foreground cluster's median.
             consistent = (valid.sum(axis=1) > valid.shape[1] // 2) & (nearest - lo <= 2.0)
-            d = np.where(consistent, np.nanmedian(window, axis=1),
-                         np.where(np.isfinite(nearest), np.nanmedian(np.where(fg, filled, np.nan), axis=1),
-                                  np.nan))
+            d = np.where(np.isfinite(nearest), np.nanmedian(np.where(fg, filled, np.nan), axis=1), np.nan)
         if matched is not None:
             # Where SGBM's window is consistent SGBM is trusted and an edge match that disagrees is a
             # mismatch (e.g. its true partner was missed by Canny in the other image). Elsewhere —
