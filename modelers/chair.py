@@ -3,7 +3,8 @@
 The primitive is a seat, a backrest and two armrests, each a box, deliberately larger than any real chair
 so one primitive fits chairs of many sizes. A particle filter over the chair's pose on the floor
 (x, y, yaw) and seat height maximises the number of edge points inside the primitive, minus the points in
-the space a sitter would occupy (which must be empty: that is what tells the front from the back). The
+the space a sitter would occupy and above the armrests in front of the backrest (which must be empty: that
+is what tells the front from the back, and a chair from one turned sideways). The
 parts' real sizes then come from the points inside each part:
 
 * seat height: the highest strong level of edge points over the seat's centre (its top edge), relative
@@ -50,6 +51,9 @@ ARM_Z = (80.0, 350.0)
 FREE_U = (-60.0, SEAT_HALF)
 FREE_V = 140.0
 FREE_Z = (70.0, 450.0)
+#: ...and above the armrests, in front of the backrest (with a chair turned sideways, its backrest would
+#: stand there)
+FREE_ABOVE_ARMS_Z = (400.0, 700.0)
 FREE_WEIGHT = 3.0
 
 
@@ -86,6 +90,8 @@ def chair_score(points: np.ndarray, params: np.ndarray) -> np.ndarray:
     back = (u > BACK_U[0]) & (u < BACK_U[1]) & (v < SEAT_HALF) & (z > BACK_Z[0]) & (z < BACK_Z[1])
     arms = in_u & (v > ARM_V[0]) & (v < ARM_V[1]) & (z > ARM_Z[0]) & (z < ARM_Z[1])
     free = (u > FREE_U[0]) & (u < FREE_U[1]) & (v < FREE_V) & (z > FREE_Z[0]) & (z < FREE_Z[1])
+    free |= (u > FREE_U[0]) & (u < FREE_U[1]) & (v > ARM_V[0]) & (v < ARM_V[1]) & \
+        (z > FREE_ABOVE_ARMS_Z[0]) & (z < FREE_ABOVE_ARMS_Z[1])
     return (seat | back | arms).sum(axis=1) - FREE_WEIGHT * free.sum(axis=1)
 
 
