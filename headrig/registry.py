@@ -63,11 +63,16 @@ BENCHES: dict[str, str] = {
     "sim": "headrig.sim.bench:run",
     "articulated": "headrig.benchmarks.articulated:run",
     "vo": "headrig.benchmarks.vo:run",
+    "modelers_cloud": "headrig.benchmarks.modelers_cloud:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
 MODELERS: dict[str, str] = {
     "articulated": "headrig.modelers.articulated:ArticulatedModeler",
+    "chair": "headrig.modelers.chair:ChairModeler",
+    "furniture": "headrig.modelers.furniture:FurnitureModeler",
+    "box": "headrig.modelers.box:BoxModeler",
+    "cylinder": "headrig.modelers.cylinder:CylinderModeler",
 }
 
 #: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
