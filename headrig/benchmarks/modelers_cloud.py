@@ -204,7 +204,7 @@ def bench_sim(modes: list[str], rate_hz: float = 3.0) -> dict[str, Any]:
     """The office scene through the rig simulator (VGA), poses from its ground truth."""
     from headrig import registry
     from headrig.fusion.transforms import TransformBuffer
-    from headrig.messages import CameraInfo, PoseStamped, StereoFramePair
+    from headrig.messages import PoseStamped, StereoFramePair
     from headrig.sim.groundtruth import models_for
     from headrig.sim.simulation import Simulation
 
@@ -219,7 +219,6 @@ def bench_sim(modes: list[str], rate_hz: float = 3.0) -> dict[str, Any]:
         st = sim.sources.stereo
         if st is None or sim.rig.stereo is None:
             raise RuntimeError("the simulated rig has no stereo camera")
-        left_info, right_info = st.camera_infos()
         frame = sim.rig.stereo.config.frame_id
         rate = rate_hz if mode in ("chair", "furniture") else 5.0
         for seg in (s for s in sim.session.segments if s.mode == mode):
@@ -228,8 +227,9 @@ def bench_sim(modes: list[str], rate_hz: float = 3.0) -> dict[str, Any]:
                 pos, quat = sim.head_pose_world(t)
                 tf.add_pose(PoseStamped(stamp, "world", pos, quat), "head")
                 left, right = st.render(t)
-                modeler.feed("/stereo/left/camera_info", CameraInfo(stamp, frame, **left_info), stamp)
-                modeler.feed("/stereo/right/camera_info", CameraInfo(stamp, "camera_right", **right_info), stamp)
+                left_info, right_info = st.calibration.camera_infos(stamp, frame, "camera_right")
+                modeler.feed("/stereo/left/camera_info", left_info, stamp)
+                modeler.feed("/stereo/right/camera_info", right_info, stamp)
                 modeler.feed("/stereo", StereoFramePair(stamp, left, right, "rgb8", left_frame_id=frame,
                                                         right_frame_id="camera_right"), stamp)
         t0 = time.perf_counter()

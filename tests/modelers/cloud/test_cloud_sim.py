@@ -17,7 +17,7 @@ import pytest
 sim_module = pytest.importorskip("headrig.sim.simulation", reason="the rig simulator (headrig.sim) is not installed")
 
 from headrig.fusion.transforms import TransformBuffer  # noqa: E402
-from headrig.messages import CameraInfo, PoseStamped, StereoFramePair  # noqa: E402
+from headrig.messages import PoseStamped, StereoFramePair  # noqa: E402
 from headrig.modelers.base import ModelingContext  # noqa: E402
 from headrig.modelers.chair import ChairModeler  # noqa: E402
 
@@ -38,7 +38,6 @@ def test_office_chair_through_the_simulator() -> None:
     modeler = ChairModeler(ModelingContext(transforms=tf))
     stereo = sim.sources.stereo
     assert stereo is not None and sim.rig.stereo is not None
-    left_info, right_info = stereo.camera_infos()
     frame = sim.rig.stereo.config.frame_id
     fed = 0
     for seg in (s for s in sim.session.segments if s.mode == "chair"):
@@ -47,8 +46,9 @@ def test_office_chair_through_the_simulator() -> None:
             pos, quat = sim.head_pose_world(t)
             tf.add_pose(PoseStamped(stamp, "world", pos, quat), "head")
             left, right = stereo.render(t)
-            modeler.feed("/stereo/left/camera_info", CameraInfo(stamp, frame, **left_info), stamp)
-            modeler.feed("/stereo/right/camera_info", CameraInfo(stamp, "camera_right", **right_info), stamp)
+            left_info, right_info = stereo.calibration.camera_infos(stamp, frame, "camera_right")
+            modeler.feed("/stereo/left/camera_info", left_info, stamp)
+            modeler.feed("/stereo/right/camera_info", right_info, stamp)
             modeler.feed("/stereo", StereoFramePair(stamp, left, right, "rgb8", seq=fed, left_frame_id=frame,
                                                     right_frame_id="camera_right"), stamp)
             fed += 1
