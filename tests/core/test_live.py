@@ -29,7 +29,8 @@ def test_foxglove_client_subscribes_and_receives_cdr() -> None:
             (channel,) = adv["channels"]
             assert (channel["topic"], channel["encoding"], channel["schemaName"], channel["schemaEncoding"]) == (
                 "/imu/data", "cdr", "sensor_msgs/msg/Imu", "ros2msg")
-            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel["id"]}]}))
+            subscribe = json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel["id"]}]})
+            ws.send(subscribe)
             frame = None
             deadline = time.monotonic() + 5
             while frame is None and time.monotonic() < deadline:
@@ -40,6 +41,10 @@ def test_foxglove_client_subscribes_and_receives_cdr() -> None:
                     continue
                 if isinstance(got, bytes):
                     frame = got
+                elif json.loads(got).get("op") == "status":
+                    # foxglove-sdk can answer "unknown channel" when the subscribe overtakes its own
+                    # bookkeeping of the advertisement on a loaded machine; a client then subscribes again
+                    ws.send(subscribe)
             assert frame is not None and frame[0] == 1  # messageData opcode
             assert int.from_bytes(frame[1:5], "little") == 7  # our subscription id
     finally:
