@@ -115,6 +115,9 @@ def main(args: argparse.Namespace) -> int:
             if timed.files:
                 obj["files"] = timed.files
             print(json.dumps(obj, sort_keys=True))
+        if not session.outputs and not session.modes_seen:
+            print("headrig: note: no models: the log has no mode switches (/headrig/mode); "
+                  "use --modeler MODE to run a modeler over the whole log", file=sys.stderr)
     else:
         print(f"replayed {stats.published} messages ({stats.log_duration_s:.1f} s of log) "
               f"in {stats.wall_s:.1f} s" + (" — the log is cut off; replayed up to the cut" if stats.truncated else ""))
