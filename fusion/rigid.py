@@ -7,8 +7,9 @@
 * :func:`lmeds_rigid` — LMedS (Rousseeuw 1984) with minimal 3-point hypotheses, or 1-point translation
   hypotheses when the rotation is known (the IMU's), the robust scale with the constant for the
   residual's dimension, a χ² inlier gate and a weighted refit on the inliers.
-* :func:`refine_stereo_reprojection` — Gauss-Newton/LM on the stereo reprojection error of the previous
-  frame's points in the current rectified pair (scipy ``least_squares``), with an optional rotation prior.
+* :func:`refine_stereo_reprojection` — Gauss-Newton (Huber weights, IRLS) on the stereo reprojection error
+  of the previous frame's points in the current rectified pair, with an optional rotation prior that
+  keeps its full Gaussian weight.
 
 Convention: the transform maps ``source`` into ``target``: ``target ≈ R @ source + t``.
 """
@@ -20,7 +21,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
@@ -457,17 +457,60 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
             jac = np.vstack([jac, np.hstack([np.eye(3) / prior_sigma_rad, np.zeros((3, 3))])])
         return jac
 
-    sol = least_squares(residuals, np.zeros(6), jac=jacobian, method="trf", loss="huber",
-                        f_scale=huber_px / sigma_px, max_nfev=max_evaluations)
-    rot = (Rotation.from_rotvec(sol.x[:3]) * Rotation.from_matrix(r0)).as_matrix()
-    t = t0 + sol.x[3:]
+    # Gauss-Newton with iteratively reweighted Huber weights on the image residuals only: the IMU prior is
+    # a Gaussian measurement, not an outlier-prone one, and must keep its full quadratic pull (a Huber loss on
+    # it caps that pull at a few σ, and 50 points sliding along the pitch / vertical-translation valley of
+    # distant features then drag the rotation 0.5° away from an accurate gyro within half a second)
+    k = huber_px / sigma_px
+    n_img = 3 * n
+
+    def weights(res: np.ndarray) -> np.ndarray:
+        w = np.ones(len(res))
+        a = np.abs(res[:n_img])
+        w[:n_img] = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
+        return w
+
+    def cost(res: np.ndarray) -> float:
+        a = np.abs(res[:n_img])
+        img = np.where(a <= k, 0.5 * a * a, k * a - 0.5 * k * k).sum()
+        return float(img + 0.5 * np.sum(res[n_img:] ** 2))
+
+    params = np.zeros(6)
+    res = residuals(params)
+    current = cost(res)
+    converged = False
+    evaluations = 1
+    while evaluations < max_evaluations:
+        jac = jacobian(params)
+        w = weights(res)
+        hessian = jac.T @ (jac * w[:, None])
+        gradient = jac.T @ (w * res)
+        try:
+            step = -np.linalg.solve(hessian + 1e-9 * np.eye(6), gradient)
+        except np.linalg.LinAlgError:
+            break
+        # halve the step until the robust cost goes down (Gauss-Newton can overshoot far from the optimum)
+        improved = False
+        for _ in range(6):
+            trial = params + step
+            res_trial = residuals(trial)
+            evaluations += 1
+            c = cost(res_trial)
+            if c <= current:
+                params, res, improved = trial, res_trial, True
+                converged = current - c <= 1e-10 * max(current, 1e-12) or np.linalg.norm(step) < 1e-10
+                current = c
+                break
+            step = 0.5 * step
+        if not improved or converged:
+            break
+    rot = (Rotation.from_rotvec(params[:3]) * Rotation.from_matrix(r0)).as_matrix()
+    t = t0 + params[3:]
     if not return_covariance:
         return rot, t
-    jac = jacobian(sol.x)
+    jac = jacobian(params)
     # robust-loss weights make the covariance honest about down-weighted observations
-    res = residuals(sol.x)
-    k = huber_px / sigma_px
-    w = np.where(np.abs(res) <= k, 1.0, k / np.maximum(np.abs(res), 1e-12))
+    w = weights(residuals(params))
     hessian = jac.T @ (jac * w[:, None])
     try:
         cov = np.linalg.inv(hessian)
