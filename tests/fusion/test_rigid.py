@@ -150,6 +150,31 @@ def test_reprojection_refinement_improves_the_closed_form() -> None:
     assert np.median(errors_after) < 0.7 * np.median(errors_before)
 
 
+def test_rotation_prior_keeps_its_gaussian_weight() -> None:
+    """The IMU prior is a Gaussian measurement: a Huber loss must not cap its pull. Observations of a
+    motion 0.5° of pitch away from the prior (what a bias in the images makes them say), with a prior
+    whose σ says it is good to 0.002°: the answer is the information-weighted compromise, close to the prior.
+    With a Huber loss on the prior too (scipy's loss applies to every residual) the 0.5° pull of 150
+    points wins and the answer lands 0.4° away."""
+    rng = np.random.default_rng(3)
+    x = _scene(11, n=150)
+    rot_true = Rotation.from_rotvec([0.0, 0.0, 0.0]).as_matrix()
+    t = np.array([0.0, 0.0, 0.12])
+    rot_images = Rotation.from_rotvec([np.radians(0.5), 0.0, 0.0]).as_matrix()
+    obs = CAMERA.project(x @ rot_images.T + t) + rng.normal(scale=0.3, size=x.shape)
+    sigma_prior = np.radians(0.002)
+    rot, _t = rigid.refine_stereo_reprojection(rot_images, t, x, obs, CAMERA, rotation_prior=rot_true,
+                                               prior_sigma_rad=sigma_prior, sigma_px=0.3)
+    away = np.degrees(Rotation.from_matrix(rot @ rot_true.T).magnitude())
+    # the linear-Gaussian answer: weights of the prior and of the images' pitch information
+    _r, _t2, cov = rigid.refine_stereo_reprojection(rot_images, t, x, obs, CAMERA, sigma_px=0.3,
+                                                    return_covariance=True)
+    var_images = cov[0, 0]
+    expected = 0.5 * sigma_prior**2 / (sigma_prior**2 + var_images)
+    assert away == pytest.approx(expected, abs=0.03)
+    assert away < 0.15
+
+
 def test_degenerate_and_short_inputs_raise() -> None:
     line = np.column_stack([np.linspace(0, 1, 10), np.zeros(10), np.full(10, 3.0)])
     with pytest.raises(ValueError, match="degenerate"):
