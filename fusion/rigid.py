@@ -498,7 +498,7 @@ def refine_stereo_reprojection(rotation: np.ndarray, translation: np.ndarray, po
             c = cost(res_trial)
             if c <= current:
                 params, res, improved = trial, res_trial, True
-                converged = current - c <= 1e-10 * max(current, 1e-12) or np.linalg.norm(step) < 1e-10
+                converged = bool(current - c <= 1e-10 * max(current, 1e-12) or np.linalg.norm(step) < 1e-10)
                 current = c
                 break
             step = 0.5 * step
