@@ -70,8 +70,8 @@ def test_sim_walk_drift(walk_report: tuple[str, dict[str, Any]]) -> None:
     assert rep["fallbacks"] <= 10, rep["fallbacks"]
 
 
-@pytest.mark.xfail(strict=True, reason="the simulator's bare rooms leave ~2 % (QVGA) / ~1.5 % (VGA) "
-                   "translational drift: docs/vo.md, 'Why the simulator's walks drift more than 1 %'")
+@pytest.mark.xfail(strict=True, reason="not met: these walks drift 6.2 % (QVGA) / 8.1 % (VGA), the 20 s ones "
+                   "1.0-4.7 %: docs/vo.md, 'Why the simulator's walks drift more than 1 %'")
 def test_sim_walk_meets_the_one_percent_target(walk_report: tuple[str, dict[str, Any]]) -> None:
     _resolution, rep = walk_report
     assert rep["drift"]["translation_pct"] <= 1.0, rep["drift"]
