@@ -8,7 +8,8 @@ is what tells the front from the back, and a chair from one turned sideways). Th
 parts' real sizes then come from the points inside each part:
 
 * seat height: the highest strong level of edge points over the seat's centre (its top edge), relative
-  to the floor (world z = 0);
+  to the floor (the lowest wide level of edge points below the eyes, so a world frame from odometry that
+  starts at the head, or drifts in height, does not matter);
 * seat size, centre and yaw: the rectangle finder on the edge points at seat height;
 * back height: the top level of the points in the backrest slab;
 * armrests: present when the bands beside the seat, above it, are filled with points along most of the
@@ -38,7 +39,15 @@ from headrig.modelers.cloud_common import box_mesh, rotation_about_z, upper_mode
 from headrig.modelers.edges import EdgeFrame, EdgeOptions
 from headrig.modelers.particle import ParticleFilter, maximise, wrap_angle
 from headrig.modelers.planes import find_planes, find_rectangle, largest_segment, plane_axes, to_plane_2d
-from headrig.modelers.views import StereoEdgeSource, merge_world, options_from
+from headrig.modelers.views import (
+    StereoEdgeSource,
+    WorldCloud,
+    floor_or_reason,
+    lift_to_floor,
+    merge_world,
+    options_from,
+    world_from_camera_mm,
+)
 
 #: The abstract primitive, in the chair frame (u forward, v left, z up from the seat top), mm.
 SEAT_HALF = 320.0
@@ -72,6 +81,7 @@ class ChairOptions:
     max_height_mm: float = 1500.0
     wall_extent_mm: float = 1300.0
     armrest_fill: float = 0.5
+    near_mm: float = 2600.0
     seed: int = 0
 
 
@@ -352,13 +362,72 @@ class ChairModeler(Modeler):
         if cloud.frames_used == 0:
             return [self.cannot_model(f"no camera pose in the world frame for any of {len(self.frames)} "
                                       "frame(s) (need odometry or /tf)", stamp)]
+        looked_at = self._frames_looking_at_one_place()
+        if 3 <= len(looked_at) < cloud.frames_used:
+            result = self._fit(merge_world(looked_at, self.context.transforms, self.options.voxel_mm), stamp)
+            if not result.result.ok:
+                result = self._fit(cloud, stamp)
+        else:
+            result = self._fit(cloud, stamp)
+        if result.result.ok:
+            # Again from the frames that looked at the chair from near (a whole log's walk to it adds far,
+            # noisy views and, with visual odometry, its drift).
+            near = self._frames_near(result.result.model["center_mm"])
+            if 0 < len(near) < cloud.frames_used:
+                again = self._fit(merge_world(near, self.context.transforms, self.options.voxel_mm), stamp)
+                if again.result.ok:
+                    return [again]
+        return [result]
+
+    def _frames_looking_at_one_place(self) -> list[EdgeFrame]:
+        """The frames whose gaze (the median of their near edge points) falls on the spot most frames look
+        at: the wearer standing before the chair, not walking to it."""
+        targets, frames = [], []
+        for frame in self.frames:
+            pose = world_from_camera_mm(self.context.transforms, frame.frame_id, frame.stamp_ns)
+            near = frame.points_mm[frame.points_mm[:, 2] < 3000.0]
+            if pose is None or len(near) < 30:
+                continue
+            targets.append(pose.apply(np.median(near, axis=0)[None])[0, :2])
+            frames.append(frame)
+        if not frames:
+            return []
+        t = np.asarray(targets)
+        close = np.linalg.norm(t[:, None] - t[None], axis=2) < 600.0
+        best = int(np.argmax(close.sum(axis=1)))
+        return [f for f, ok in zip(frames, close[best]) if ok]
+
+    def _frames_near(self, center_mm: list[float]) -> list[EdgeFrame]:
+        """The frames whose camera was within ``near_mm`` of the chair and looked at it."""
+        out = []
+        target = np.array([center_mm[0], center_mm[1], 0.0])
+        for frame in self.frames:
+            pose = world_from_camera_mm(self.context.transforms, frame.frame_id, frame.stamp_ns)
+            if pose is None:
+                continue
+            to_chair = target - pose.translation
+            to_chair[2] = 0.0
+            dist = float(np.linalg.norm(to_chair))
+            axis = pose.rotation[:, 2].copy()
+            axis[2] = 0.0
+            norm = float(np.linalg.norm(axis))
+            facing = norm > 0.1 and float(axis @ to_chair) / (norm * max(dist, 1.0)) > np.cos(np.radians(35.0))
+            if dist < self.options.near_mm and facing:
+                out.append(frame)
+        return out
+
+    def _fit(self, cloud: WorldCloud, stamp: int) -> ModelOutput:
+        floor = floor_or_reason(cloud)
+        if isinstance(floor, str):
+            return self.cannot_model(floor, stamp, points=len(cloud.points_mm))
+        cloud, _ = lift_to_floor(cloud, [], floor)
         rng = np.random.default_rng(self.options.seed)
         fit = fit_chair(cloud.points_mm, cloud.colors_rgb, rng, self.options)
         if isinstance(fit, str):
-            return [self.cannot_model(fit, stamp, points=len(cloud.points_mm))]
-        return [self._output(fit, cloud.points_mm, stamp)]
+            return self.cannot_model(fit, stamp, points=len(cloud.points_mm))
+        return self._output(fit, cloud.points_mm, stamp, floor)
 
-    def _output(self, fit: ChairFit, points: np.ndarray, stamp: int) -> ModelOutput:
+    def _output(self, fit: ChairFit, points: np.ndarray, stamp: int, floor_z_mm: float = 0.0) -> ModelOutput:
         model = {"mode": "chair", "armrests": fit.armrests, "seat_height_mm": round(fit.seat_height_mm, 1),
                  "seat_size_mm": [round(fit.seat_size_mm[0], 1), round(fit.seat_size_mm[1], 1)],
                  "back_height_mm": round(fit.back_height_mm, 1),
@@ -366,7 +435,8 @@ class ChairModeler(Modeler):
                  "yaw_deg": round(yaw_deg_from_forward(fit.yaw_rad), 2)}
         r = rotation_about_z(fit.yaw_rad)
         fwd, left = r[:, 0], r[:, 1]
-        centre = np.array([fit.center_mm[0], fit.center_mm[1], 0.0])
+        # meshes in the world frame: the floor found in the cloud, where the world frame puts it
+        centre = np.array([fit.center_mm[0], fit.center_mm[1], floor_z_mm])
         w, d = fit.seat_size_mm
         seat_t = 40.0
         meshes = [box_mesh("chair_seat", centre + np.array([0.0, 0.0, fit.seat_height_mm - seat_t / 2]), r, (d, w, seat_t),
@@ -378,7 +448,7 @@ class ChairModeler(Modeler):
         if fit.armrests:
             for side in (1, -1):
                 c = centre + left * side * (w / 2 + 30) + np.array([0.0, 0.0, fit.seat_height_mm + 200])
-                meshes.append(box_mesh("chair_armrest", c, r, (d, 60.0, 30.0), fit.colors.get("armrests")))
+                meshes.append(box_mesh("chair_armrest_left" if side > 0 else "chair_armrest_right", c, r, (d, 60.0, 30.0), fit.colors.get("armrests")))
         for mesh in meshes:
             corners = mesh.vertices_mm[[0, 2, 6, 4, 0], :2]
             outlines.append(corners)

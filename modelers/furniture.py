@@ -47,6 +47,8 @@ from headrig.modelers.views import (
     PosedFrame,
     StereoEdgeSource,
     WorldCloud,
+    floor_or_reason,
+    lift_to_floor,
     merge_world,
     options_from,
     posed_frames,
@@ -337,12 +339,16 @@ class FurnitureModeler(Modeler):
             return [self.cannot_model(f"no camera pose in the world frame for any of {len(self.frames)} "
                                       "frame(s) (need odometry or /tf)", stamp)]
         posed = posed_frames(self.frames, self.context.transforms)
+        floor = floor_or_reason(cloud)
+        if isinstance(floor, str):
+            return [self.cannot_model(floor, stamp, points=len(cloud.points_mm))]
+        cloud, posed = lift_to_floor(cloud, posed, floor)
         fit = fit_furniture(cloud, posed, np.random.default_rng(self.options.seed), self.options)
         if isinstance(fit, str):
             return [self.cannot_model(fit, stamp, points=len(cloud.points_mm))]
-        return [self._output(fit, cloud, stamp)]
+        return [self._output(fit, cloud, stamp, floor)]
 
-    def _output(self, fit: FurnitureFit, cloud: WorldCloud, stamp: int) -> ModelOutput:
+    def _output(self, fit: FurnitureFit, cloud: WorldCloud, stamp: int, floor_z_mm: float = 0.0) -> ModelOutput:
         model = {"mode": "furniture",
                  "size_mm": [round(fit.width_mm, 1), round(fit.depth_mm, 1), round(fit.height_mm, 1)],
                  "depth_assumed": fit.depth_assumed}
@@ -350,7 +356,7 @@ class FurnitureModeler(Modeler):
         top = fit.rect.center[1] + fit.rect.height / 2
         front_centre = (fit.u_axis * fit.rect.center[0] + fit.v_axis * (top - fit.height_mm / 2)
                         + n * (fit.front.offset_mm * float(np.sign(n @ fit.front.normal))))
-        centre = front_centre - n * fit.depth_mm / 2
+        centre = front_centre - n * fit.depth_mm / 2 + np.array([0.0, 0.0, floor_z_mm])  # back in the world frame
         axes = np.column_stack([fit.u_axis, -n, fit.v_axis])
         mesh = box_mesh("furniture", centre, axes, (fit.width_mm, fit.depth_mm, fit.height_mm))
         outline = mesh.vertices_mm[[0, 2, 6, 4, 0], :2]

@@ -279,3 +279,66 @@ def refine_plane_over_frames(posed: Sequence[PosedFrame], normal: np.ndarray, of
     n /= np.linalg.norm(n)
     rho = float((np.asarray(anchors) @ n * w).sum() / w.sum())
     return n, rho
+
+
+def floor_level_mm(points: np.ndarray, camera_positions: np.ndarray, min_points: int = 150,
+                   min_spread_mm: float = 500.0) -> float | None:
+    """World height (mm) of the floor in a merged cloud, or None if no floor is seen.
+
+    The floor is the lowest strong horizontal level of edge points at least 0.7 m below the eyes that
+    spreads ≥ ``min_spread_mm`` across (a chair seat or a shelf board is a level too, but above it).
+    The world frame should put the floor at z = 0, but a visual odometry that starts at the head (or
+    drifts in height) does not; heights measured from this level do not depend on that.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) == 0 or len(camera_positions) == 0:
+        return None
+    eye_z = float(np.median(np.asarray(camera_positions)[:, 2]))
+    low = p[p[:, 2] < eye_z - 700.0]
+    if len(low) < min_points:
+        return None
+    from scipy.ndimage import gaussian_filter1d
+
+    z = low[:, 2]
+    lo, hi = float(z.min()) - 20.0, float(z.max()) + 20.0
+    bins = max(int(np.ceil((hi - lo) / 2.0)), 3)
+    hist, edges = np.histogram(z, bins=bins, range=(lo, hi))
+    density = gaussian_filter1d(hist.astype(np.float64), 4.0)
+    peaks = np.flatnonzero((density[1:-1] >= density[:-2]) & (density[1:-1] > density[2:])) + 1
+    if len(peaks) == 0:
+        return None
+    for k in sorted(peaks[density[peaks] >= 0.25 * density[peaks].max()]):
+        centre = 0.5 * (edges[k] + edges[k + 1])
+        near = low[np.abs(z - centre) < 20.0]
+        if len(near) < min_points:
+            continue
+        spread = np.percentile(near[:, :2], 95, axis=0) - np.percentile(near[:, :2], 5, axis=0)
+        if float(spread.max()) >= min_spread_mm:
+            return float(np.median(near[:, 2]))
+    return None
+
+
+def lift_to_floor(cloud: WorldCloud, posed: Sequence[PosedFrame], floor_z_mm: float
+                  ) -> tuple[WorldCloud, list[PosedFrame]]:
+    """The cloud and frames shifted in height so the floor at ``floor_z_mm`` comes to z = 0."""
+    shift = np.array([0.0, 0.0, floor_z_mm])
+    lifted = dataclasses.replace(cloud, points_mm=cloud.points_mm - shift,
+                                 camera_positions=cloud.camera_positions - shift)
+    frames = [dataclasses.replace(
+        f, origin_mm=f.origin_mm - shift, points_mm=f.points_mm - shift,
+        world_from_camera=None if f.world_from_camera is None else
+        RigidTransform(f.world_from_camera.rotation, f.world_from_camera.translation - shift)) for f in posed]
+    return lifted, frames
+
+
+def floor_or_reason(cloud: WorldCloud) -> float | str:
+    """The floor's height in the cloud (0 if it is not seen but the world frame has the floor at z = 0,
+    i.e. the eyes are at a standing height), else a reason the floor is needed."""
+    level = floor_level_mm(cloud.points_mm, cloud.camera_positions)
+    if level is not None:
+        return level
+    eye_z = float(np.median(cloud.camera_positions[:, 2])) if len(cloud.camera_positions) else 0.0
+    if eye_z > 900.0:
+        return 0.0
+    return ("the floor was not seen and the world frame's origin is not on the floor "
+            f"(eyes at z = {eye_z:.0f} mm); look down at the floor in front of the object for a moment")
