@@ -46,6 +46,7 @@ from headrig.modelers.views import (
     lift_to_floor,
     merge_world,
     options_from,
+    posed_frames,
     world_from_camera_mm,
 )
 
@@ -242,7 +243,9 @@ def _seat_level(u: np.ndarray, v: np.ndarray, z: np.ndarray, back_u: float, h_gu
     region = (u > back_u - 20) & (u < back_u + 750) & (np.abs(v) < SEAT_HALF + 30) & (z > 220) & \
         (z < h_guess + 200)
     qualifying: list[tuple[float, int]] = []
-    for level in _levels(z[region], bandwidth=6.0, min_fraction=0.1):
+    # 14 mm: the seat's top edge is horizontal, the worst case for stereo along rows; its points scatter
+    # by ±20 mm in height, and a narrower kernel splits them into two levels (the higher one won)
+    for level in _levels(z[region], bandwidth=14.0, min_fraction=0.1):
         at = region & (np.abs(z - level) < 15)
         if at.sum() < 10:
             continue
@@ -364,17 +367,18 @@ class ChairModeler(Modeler):
                                       "frame(s) (need odometry or /tf)", stamp)]
         looked_at = self._frames_looking_at_one_place()
         if 3 <= len(looked_at) < cloud.frames_used:
-            result = self._fit(merge_world(looked_at, self.context.transforms, self.options.voxel_mm), stamp)
+            result = self._fit(merge_world(looked_at, self.context.transforms, self.options.voxel_mm), stamp,
+                               looked_at)
             if not result.result.ok:
-                result = self._fit(cloud, stamp)
+                result = self._fit(cloud, stamp, self.frames)
         else:
-            result = self._fit(cloud, stamp)
+            result = self._fit(cloud, stamp, self.frames)
         if result.result.ok:
             # Again from the frames that looked at the chair from near (a whole log's walk to it adds far,
             # noisy views and, with visual odometry, its drift).
             near = self._frames_near(result.result.model["center_mm"])
             if 0 < len(near) < cloud.frames_used:
-                again = self._fit(merge_world(near, self.context.transforms, self.options.voxel_mm), stamp)
+                again = self._fit(merge_world(near, self.context.transforms, self.options.voxel_mm), stamp, near)
                 if again.result.ok:
                     return [again]
         return [result]
@@ -416,8 +420,8 @@ class ChairModeler(Modeler):
                 out.append(frame)
         return out
 
-    def _fit(self, cloud: WorldCloud, stamp: int) -> ModelOutput:
-        floor = floor_or_reason(cloud)
+    def _fit(self, cloud: WorldCloud, stamp: int, frames: list[EdgeFrame]) -> ModelOutput:
+        floor = floor_or_reason(cloud, posed_frames(frames, self.context.transforms))
         if isinstance(floor, str):
             return self.cannot_model(floor, stamp, points=len(cloud.points_mm))
         cloud, _ = lift_to_floor(cloud, [], floor)

@@ -339,7 +339,7 @@ class FurnitureModeler(Modeler):
             return [self.cannot_model(f"no camera pose in the world frame for any of {len(self.frames)} "
                                       "frame(s) (need odometry or /tf)", stamp)]
         posed = posed_frames(self.frames, self.context.transforms)
-        floor = floor_or_reason(cloud)
+        floor = floor_or_reason(cloud, posed)
         if isinstance(floor, str):
             return [self.cannot_model(floor, stamp, points=len(cloud.points_mm))]
         cloud, posed = lift_to_floor(cloud, posed, floor)

@@ -282,19 +282,18 @@ def refine_plane_over_frames(posed: Sequence[PosedFrame], normal: np.ndarray, of
 
 
 def floor_level_mm(points: np.ndarray, camera_positions: np.ndarray, min_points: int = 150,
-                   min_spread_mm: float = 500.0) -> float | None:
+                   min_spread_mm: float = 800.0) -> float | None:
     """World height (mm) of the floor in a merged cloud, or None if no floor is seen.
 
-    The floor is the lowest strong horizontal level of edge points at least 0.7 m below the eyes that
-    spreads ≥ ``min_spread_mm`` across (a chair seat or a shelf board is a level too, but above it).
-    The world frame should put the floor at z = 0, but a visual odometry that starts at the head (or
-    drifts in height) does not; heights measured from this level do not depend on that.
+    The floor is the strongest horizontal level of edge points 1.3-2.1 m below the eyes (a standing
+    wearer's) that spreads ≥ ``min_spread_mm`` across: a chair seat is narrower, and the stereo
+    mismatches that scatter below the floor make a broad, weaker band.
     """
     p = np.asarray(points, dtype=np.float64)
     if len(p) == 0 or len(camera_positions) == 0:
         return None
     eye_z = float(np.median(np.asarray(camera_positions)[:, 2]))
-    low = p[p[:, 2] < eye_z - 700.0]
+    low = p[(p[:, 2] < eye_z - 1300.0) & (p[:, 2] > eye_z - 2100.0)]
     if len(low) < min_points:
         return None
     from scipy.ndimage import gaussian_filter1d
@@ -303,13 +302,11 @@ def floor_level_mm(points: np.ndarray, camera_positions: np.ndarray, min_points:
     lo, hi = float(z.min()) - 20.0, float(z.max()) + 20.0
     bins = max(int(np.ceil((hi - lo) / 2.0)), 3)
     hist, edges = np.histogram(z, bins=bins, range=(lo, hi))
-    density = gaussian_filter1d(hist.astype(np.float64), 4.0)
+    density = gaussian_filter1d(hist.astype(np.float64), 5.0)
     peaks = np.flatnonzero((density[1:-1] >= density[:-2]) & (density[1:-1] > density[2:])) + 1
-    if len(peaks) == 0:
-        return None
-    for k in sorted(peaks[density[peaks] >= 0.25 * density[peaks].max()]):
+    for k in peaks[np.argsort(-density[peaks])]:
         centre = 0.5 * (edges[k] + edges[k + 1])
-        near = low[np.abs(z - centre) < 20.0]
+        near = low[np.abs(z - centre) < 25.0]
         if len(near) < min_points:
             continue
         spread = np.percentile(near[:, :2], 95, axis=0) - np.percentile(near[:, :2], 5, axis=0)
@@ -331,14 +328,23 @@ def lift_to_floor(cloud: WorldCloud, posed: Sequence[PosedFrame], floor_z_mm: fl
     return lifted, frames
 
 
-def floor_or_reason(cloud: WorldCloud) -> float | str:
-    """The floor's height in the cloud (0 if it is not seen but the world frame has the floor at z = 0,
-    i.e. the eyes are at a standing height), else a reason the floor is needed."""
-    level = floor_level_mm(cloud.points_mm, cloud.camera_positions)
-    if level is not None:
-        return level
+def floor_or_reason(cloud: WorldCloud, posed: Sequence[PosedFrame] = ()) -> float | str:
+    """The floor's height in the world frame of ``cloud``.
+
+    A world frame with the eyes at a standing height (> 0.9 m) has its origin on the floor (the
+    convention; ground truth, or odometry anchored to the floor): 0. One whose origin is at the head
+    (visual odometry starts there) gets the floor from the points (:func:`floor_level_mm`), refined in
+    each frame's inverse depth when ``posed`` is given; if no floor is seen, a reason.
+    """
     eye_z = float(np.median(cloud.camera_positions[:, 2])) if len(cloud.camera_positions) else 0.0
     if eye_z > 900.0:
         return 0.0
-    return ("the floor was not seen and the world frame's origin is not on the floor "
-            f"(eyes at z = {eye_z:.0f} mm); look down at the floor in front of the object for a moment")
+    level = floor_level_mm(cloud.points_mm, cloud.camera_positions)
+    if level is None:
+        return ("the floor was not seen and the world frame's origin is not on the floor "
+                f"(eyes at z = {eye_z:.0f} mm); look down at the floor in front of the object for a moment")
+    if posed:
+        refit = refine_plane_over_frames(posed, np.array([0.0, 0.0, 1.0]), level, 50.0)
+        if refit is not None and refit[0][2] > 0.99 and abs(refit[1] / refit[0][2] - level) < 50.0:
+            level = refit[1] / refit[0][2]
+    return float(level)
