@@ -134,8 +134,10 @@ class ChairFit:
     primitive_points: int
 
 
-def remove_room(points: np.ndarray, rng: np.random.Generator, opt: ChairOptions) -> np.ndarray:
-    """Mask of the points that are not floor, not wall, and below ``max_height_mm``."""
+def remove_room(points: np.ndarray, rng: np.random.Generator, opt: ChairOptions,
+                walls: list[tuple[np.ndarray, float]] | None = None) -> np.ndarray:
+    """Mask of the points that are not floor, not wall, and below ``max_height_mm``; the walls found
+    (normal, offset) are appended to ``walls``."""
     z = points[:, 2]
     keep = (z > opt.floor_mm) & (z < opt.max_height_mm)
     upright = np.flatnonzero(z > opt.floor_mm)
@@ -155,6 +157,8 @@ def remove_room(points: np.ndarray, rng: np.random.Generator, opt: ChairOptions)
         if span[0] > opt.wall_extent_mm or span[1] > opt.wall_extent_mm or top > opt.max_height_mm:
             near = np.abs(points @ plane.normal - plane.offset_mm) < 25.0
             keep &= ~near
+            if walls is not None:
+                walls.append((np.asarray(plane.normal, float), float(plane.offset_mm)))
     return keep
 
 
@@ -179,11 +183,19 @@ def _initial_particles(points: np.ndarray, count: int, rng: np.random.Generator)
     return np.column_stack([pick, yaw, height])
 
 
+#: What a chair's measured parts may be (mm): outside these, what was fitted is not a chair.
+SEAT_WIDTH_RANGE = (300.0, 900.0)
+SEAT_DEPTH_RANGE = (280.0, 850.0)
+MIN_BACK_ABOVE_SEAT = 150.0
+
+
 def fit_chair(points: np.ndarray, colors: np.ndarray, rng: np.random.Generator,
-              opt: ChairOptions) -> ChairFit | str:
-    """Fit the chair to world-frame edge points (mm); a string says why it could not."""
+              opt: ChairOptions, cameras: np.ndarray | None = None) -> ChairFit | str:
+    """Fit the chair to world-frame edge points (mm); a string says why it could not. With ``cameras``
+    (F×3, where the frames were seen from), a chair behind a wall the cameras saw is rejected."""
     pts = np.asarray(points, dtype=np.float64)
-    keep = remove_room(pts, rng, opt)
+    walls: list[tuple[np.ndarray, float]] = []
+    keep = remove_room(pts, rng, opt, walls)
     pts, cols = pts[keep], np.asarray(colors)[keep]
     if len(pts) < opt.min_points:
         return (f"too few 3-D edge points off the floor and walls ({len(pts)}, need {opt.min_points}); "
@@ -205,7 +217,30 @@ def fit_chair(points: np.ndarray, colors: np.ndarray, rng: np.random.Generator,
     inside = int(chair_score(pts, best.params[None])[0])
     if inside < opt.min_points // 2:
         return f"no chair-shaped object found ({inside} edge points fit the chair primitive)"
-    return _measure_parts(pts, cols, float(x), float(y), float(yaw), float(h), rng, opt, inside)
+    fit = _measure_parts(pts, cols, float(x), float(y), float(yaw), float(h), rng, opt, inside)
+    if isinstance(fit, str):
+        return fit
+    return _implausible(fit, walls, cameras) or fit
+
+
+def _implausible(fit: ChairFit, walls: list[tuple[np.ndarray, float]], cameras: np.ndarray | None) -> str | None:
+    """Why the measured parts are not a chair (None if they may be): sizes no chair has, or a seat
+    behind a wall (in a bare room the primitive still finds edge points to fill: wall seams, corners)."""
+    w, d = fit.seat_size_mm
+    if not (SEAT_WIDTH_RANGE[0] <= w <= SEAT_WIDTH_RANGE[1] and SEAT_DEPTH_RANGE[0] <= d <= SEAT_DEPTH_RANGE[1]):
+        return (f"no chair found: the best fit has a seat of {w:.0f} x {d:.0f} mm (a chair's is "
+                f"{SEAT_WIDTH_RANGE[0]:.0f}-{SEAT_WIDTH_RANGE[1]:.0f} wide, {SEAT_DEPTH_RANGE[0]:.0f}-"
+                f"{SEAT_DEPTH_RANGE[1]:.0f} deep)")
+    if fit.back_height_mm - fit.seat_height_mm < MIN_BACK_ABOVE_SEAT:
+        return (f"no chair found: the best fit's backrest rises only {fit.back_height_mm - fit.seat_height_mm:.0f} mm "
+                "above its seat")
+    if cameras is not None and len(cameras):
+        eye = np.median(np.asarray(cameras, float), axis=0)
+        seat = np.array([fit.center_mm[0], fit.center_mm[1], fit.seat_height_mm])
+        for normal, offset in walls:
+            if (seat @ normal - offset) * (eye @ normal - offset) < 0 and abs(seat @ normal - offset) > 100.0:
+                return "no chair found: the best fit lies behind a wall; look at the chair from the front"
+    return None
 
 
 def _chair_frame(points: np.ndarray, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
@@ -426,7 +461,7 @@ class ChairModeler(Modeler):
             return self.cannot_model(floor, stamp, points=len(cloud.points_mm))
         cloud, _ = lift_to_floor(cloud, [], floor)
         rng = np.random.default_rng(self.options.seed)
-        fit = fit_chair(cloud.points_mm, cloud.colors_rgb, rng, self.options)
+        fit = fit_chair(cloud.points_mm, cloud.colors_rgb, rng, self.options, cloud.camera_positions)
         if isinstance(fit, str):
             return self.cannot_model(fit, stamp, points=len(cloud.points_mm))
         return self._output(fit, cloud.points_mm, stamp, floor)

@@ -14,7 +14,11 @@ chair armrests decided right and seat height error; furniture front width/height
 depth was measured when a side was seen; box edge errors; cylinder diameter and height errors. With
 ``--sim`` the office scene also goes through the rig simulator (VGA, poses from its ground truth): slow.
 
-Options: ``--seeds N`` scenes per mode (default 4), ``--sim``, ``--modes chair,box,...``.
+``cannot_model`` gives each modeler's answer with no stereo frames and with a room in which its object was
+never shown. ``run(argv)`` returns everything as one dict (``headrig bench modelers`` embeds it).
+
+Options: ``--seeds N`` scenes per mode (default 4), ``--sim`` [``--sim-scenes office,small_office,hall``],
+``--modes chair,box,...``.
 """
 
 from __future__ import annotations
@@ -97,7 +101,13 @@ def chair_pf_rate(repeats: int = 5, updates: int = 100) -> float:
 def bench_chair(seeds: int) -> dict[str, Any]:
     from headrig.modelers.chair import ChairModeler
 
-    right, heights, backs, times, edges = 0, [], [], [], []
+    right = {True: 0, False: 0}
+    runs = {True: 0, False: 0}
+    heights: list[float] = []
+    backs: list[float] = []
+    times: list[float] = []
+    edges: list[float] = []
+    failed = 0
     for seed in range(seeds):
         rng = np.random.default_rng(1000 + seed)
         arms = seed % 2 == 0
@@ -107,14 +117,28 @@ def bench_chair(seeds: int) -> dict[str, Any]:
         r = out.result.to_json_dict()
         times.append(secs)
         edges.append(timed.feed_s / max(timed.frames, 1) * 1000)
+        runs[arms] += 1
         if r["ok"]:
-            right += r["armrests"] is truth["armrests"]
+            right[arms] += r["armrests"] is truth["armrests"]
             heights.append(r["seat_height_mm"] - truth["seat_height_mm"])
             backs.append(r["back_height_mm"] - truth["back_height_mm"])
-    return {"runs": seeds, "armrests_right": right, "armrests_right_fraction": round(right / max(seeds, 1), 3),
-            "seat_height_err_mm": _stats(heights), "back_height_err_mm": _stats(backs),
-            "model_s": round(statistics.median(times), 3), "edges_ms_per_frame": round(statistics.median(edges), 1),
-            "pf_updates_per_s": round(chair_pf_rate(), 1)}
+        else:
+            failed += 1
+
+    def case(arms: bool) -> dict[str, Any]:
+        return {"runs": runs[arms], "armrests_right": right[arms],
+                "armrests_right_fraction": round(right[arms] / max(runs[arms], 1), 3)}
+
+    total_right = right[True] + right[False]
+    return {"runs": seeds, "failed": failed, "armrests_right": total_right,
+            "armrests_right_fraction": round(total_right / max(seeds, 1), 3),
+            "with_armrests": case(True), "without_armrests": case(False),
+            "seat_height_err_mm": _stats(heights),
+            "seat_height_within_20mm": int(np.sum(np.abs(heights) <= 20.0)),
+            "back_height_err_mm": _stats(backs),
+            "model_s": round(statistics.median(times), 3), "model_s_max": round(max(times), 3),
+            "edges_ms_per_frame": round(statistics.median(edges), 1),
+            "pf_points": 2000, "pf_particles": 20, "pf_updates_per_s": round(chair_pf_rate(), 1)}
 
 
 def bench_furniture(seeds: int) -> dict[str, Any]:
@@ -137,9 +161,12 @@ def bench_furniture(seeds: int) -> dict[str, Any]:
         depth_flag_right += r["depth_assumed"] is (not side)
         if side and not r["depth_assumed"]:
             depths.append(100 * (d / td - 1))
+    within = int(sum(abs(w) <= 3.0 and abs(h) <= 3.0 for w, h in zip(widths, heights)))
     return {"runs": seeds, "failed": failed, "front_width_err_pct": _stats(widths),
-            "front_height_err_pct": _stats(heights), "depth_assumed_right": depth_flag_right,
-            "measured_depth_err_pct": _stats(depths), "model_s": round(statistics.median(times), 3)}
+            "front_height_err_pct": _stats(heights), "fronts_within_3pct": within,
+            "depth_assumed_right": depth_flag_right,
+            "measured_depth_err_pct": _stats(depths), "model_s": round(statistics.median(times), 3),
+            "model_s_max": round(max(times), 3)}
 
 
 def bench_box(seeds: int) -> dict[str, Any]:
@@ -175,7 +202,8 @@ def bench_box(seeds: int) -> dict[str, Any]:
         box_module.hold_faces = original
     return {"runs": seeds, "failed": failed, "edge_err_mm": _stats(errors), "boxes_within_5mm": within,
             "face_reconstruction_s": round(statistics.median(face_times), 3) if face_times else None,
-            "model_s": round(statistics.median(times), 3)}
+            "face_reconstruction_s_max": round(max(face_times), 3) if face_times else None,
+            "model_s": round(statistics.median(times), 3), "model_s_max": round(max(times), 3)}
 
 
 def bench_cylinder(seeds: int) -> dict[str, Any]:
@@ -197,22 +225,47 @@ def bench_cylinder(seeds: int) -> dict[str, Any]:
         height.append(dh)
         within += abs(dd) <= 3.0 and abs(dh) <= 5.0
     return {"runs": seeds, "failed": failed, "diameter_err_mm": _stats(diam), "height_err_mm": _stats(height),
-            "within_3mm_diameter_5mm_height": within, "model_s": round(statistics.median(times), 3)}
+            "within_3mm_diameter_5mm_height": within, "model_s": round(statistics.median(times), 3),
+            "model_s_max": round(max(times), 3)}
 
 
-def bench_sim(modes: list[str], rate_hz: float = 3.0) -> dict[str, Any]:
-    """The office scene through the rig simulator (VGA), poses from its ground truth."""
+def bench_cannot_model(modes: list[str]) -> dict[str, Any]:
+    """What each modeler says with no stereo frames at all, and with a room in which the object was never
+    shown (a few views of bare walls and floor): a "cannot model: ..." result, not a model."""
+    from headrig import registry
+
+    out: dict[str, Any] = {}
+    for mode in modes:
+        cls = registry.lookup(registry.MODELERS, mode, "modeler")
+        (nothing,) = cls(ModelingContext()).finish()
+        rng = np.random.default_rng(5000)
+        scene = cs.Scene(cs.room(rng))
+        shots = [cs.Shot(cs.look_at((rng.uniform(-500, 500), -1000.0, 1600.0), (rng.uniform(-800, 800), 2500.0, 900.0)),
+                         scene) for _ in range(3)]
+        period = 200_000_000 if mode in ("chair", "furniture") else 100_000_000
+        bare, _ = _Timed(cls(ModelingContext())).run(cs.messages(cs.StereoRig(), shots, rng, period_ns=period))
+        reasons = {"no_frames": nothing.result.reason, "object_never_shown": bare.result.reason}
+        out[mode] = {**reasons, "says_cannot_model": all(not r.result.ok and r.result.reason.startswith("cannot model: ")
+                                                          for r in (nothing, bare))}
+    return out
+
+
+def bench_sim(modes: list[str], scene_name: str = "office", rate_hz: float = 3.0) -> dict[str, Any]:
+    """A scene of ``recordings/`` through the rig simulator (VGA), poses from its ground truth."""
     from headrig import registry
     from headrig.fusion.transforms import TransformBuffer
     from headrig.messages import PoseStamped, StereoFramePair
     from headrig.sim.groundtruth import models_for
     from headrig.sim.simulation import Simulation
 
-    scene = Path(__file__).resolve().parents[2] / "recordings" / "office.toml"
+    scene = Path(__file__).resolve().parents[2] / "recordings" / f"{scene_name}.toml"
     out: dict[str, Any] = {}
     for mode in modes:
         sim = Simulation.from_files(scene, mode=mode, seed=1, resolution="vga")
-        truth = models_for(sim.ground_truth(), mode)[0]
+        truths = models_for(sim.ground_truth(), mode)
+        if not truths:
+            continue
+        truth = truths[0]
         tf = TransformBuffer()
         tf.add_message(next(sim.envelopes()).message)
         modeler = registry.lookup(registry.MODELERS, mode, "modeler")(ModelingContext(transforms=tf))
@@ -242,7 +295,9 @@ def bench_sim(modes: list[str], rate_hz: float = 3.0) -> dict[str, Any]:
 def run(argv: list[str]) -> dict[str, Any]:
     parser = argparse.ArgumentParser(prog="headrig bench modelers_cloud", description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=4, help="scenes per mode (default 4)")
-    parser.add_argument("--sim", action="store_true", help="also run the office scene through the simulator")
+    parser.add_argument("--sim", action="store_true", help="also run scenes through the simulator (slow)")
+    parser.add_argument("--sim-scenes", default="office", help="comma-separated scenes of recordings/ for --sim "
+                        "(default office; also small_office, hall)")
     parser.add_argument("--modes", default=",".join(MODES), help="comma-separated subset of " + ", ".join(MODES))
     args = parser.parse_args(argv)
     modes = [m for m in args.modes.split(",") if m]
@@ -253,6 +308,7 @@ def run(argv: list[str]) -> dict[str, Any]:
     result: dict[str, Any] = {"machine": _machine(), "seeds": args.seeds}
     for mode in modes:
         result[mode] = table[mode](args.seeds)
+    result["cannot_model"] = bench_cannot_model(modes)
     if args.sim:
-        result["sim_office_vga"] = bench_sim(modes)
+        result["sim_vga"] = {name: bench_sim(modes, name) for name in args.sim_scenes.split(",") if name}
     return result
