@@ -284,7 +284,31 @@ def _surface_extent(pts: np.ndarray, axis: np.ndarray, point: np.ndarray, radius
     first, last = dense[0], dense[-1]
     inside = tv[(idx >= first) & (idx <= last)]
     lo, hi = np.percentile(inside, [0.2, 99.8])
-    return float(lo), float(hi), on
+    return _rim(inside, float(lo), +1), _rim(inside, float(hi), -1), on
+
+
+def _rim(t: np.ndarray, end: float, inward: int, reach_mm: float = 10.0) -> float:
+    """Where a rim lies along the axis, near the extreme ``end`` of the side points ``t``: the peak of the
+    rim's edge points (a ring seen edge-on is a dense cluster), not the extreme, which the points' noise
+    along the axis pushes outwards by a few mm. The extreme when no rim cluster stands out (a hand
+    hides that end: then the side's lines simply stop)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    lo, hi = float(t.min()), float(t.max())
+    if hi - lo < 4 * reach_mm:
+        return end
+    hist, edges = np.histogram(t, bins=max(int(np.ceil(hi - lo)), 3), range=(lo, hi))
+    density = gaussian_filter1d(hist.astype(np.float64), 1.5)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    near = (centres - end) * inward
+    window = (near >= -1.0) & (near <= reach_mm)
+    middle = (centres > lo + 2 * reach_mm) & (centres < hi - 2 * reach_mm)
+    if not window.any() or not middle.any():
+        return end
+    k = np.flatnonzero(window)[np.argmax(density[window])]
+    if density[k] < 2.0 * np.median(density[middle]):
+        return end
+    return float(centres[k])
 
 
 class CylinderModeler(Modeler):

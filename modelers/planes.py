@@ -491,14 +491,21 @@ class Rectangle:
 def rectangle_signed_distance(points_2d: np.ndarray, params: np.ndarray) -> np.ndarray:
     """Signed distance of each point to each rectangle's outline (positive outside, negative inside):
     ``params`` P×5 (cx, cy, w, h, angle) → P×N (mm)."""
-    p = np.asarray(points_2d, dtype=np.float64)
-    prm = np.atleast_2d(params)
-    c, s = np.cos(prm[:, 4:5]), np.sin(prm[:, 4:5])
-    dx = p[None, :, 0] - prm[:, 0:1]
-    dy = p[None, :, 1] - prm[:, 1:2]
-    qx = np.abs(c * dx + s * dy) - 0.5 * prm[:, 2:3]
-    qy = np.abs(-s * dx + c * dy) - 0.5 * prm[:, 3:4]
-    return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
+    # float32 relative to the first rectangle's centre: half the memory traffic of float64 on P×N arrays
+    # (this is the rectangle finder's inner loop), still ~0.1 µm resolution at the sizes involved
+    prm = np.atleast_2d(np.asarray(params, dtype=np.float64))
+    ref = prm[0, :2]
+    p = (np.asarray(points_2d, dtype=np.float64) - ref).astype(np.float32)
+    q = prm.astype(np.float64).copy()
+    q[:, :2] -= ref
+    q32 = q.astype(np.float32)
+    c, s = np.cos(q32[:, 4:5]), np.sin(q32[:, 4:5])
+    dx = p[None, :, 0] - q32[:, 0:1]
+    dy = p[None, :, 1] - q32[:, 1:2]
+    qx = np.abs(c * dx + s * dy) - 0.5 * q32[:, 2:3]
+    qy = np.abs(-s * dx + c * dy) - 0.5 * q32[:, 3:4]
+    out = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
+    return out.astype(np.float64) if out.shape[0] == 1 else out
 
 
 def rectangle_score(points_2d: np.ndarray, params: np.ndarray, factor: float = SCORE_FACTOR,
