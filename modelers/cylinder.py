@@ -209,12 +209,34 @@ def fit_cylinder(hold: Hold, rng: np.random.Generator, opt: CylinderOptions) -> 
     normals = np.vstack([through_eye, direction_grid(3, 80)])
     sym = find_symmetry(sample, rng, tolerance_mm=3.0, normals=normals, offsets=5, offset_range=0.15,
                         refine_top=3, iterations=10, particles=16, max_eval_points=500)
-    if sym is None:
+    # Also the symmetry planes containing the vertical (world up when the head's pose is known): a can is
+    # usually held upright, and looked at from above its top and the hand holding it make a symmetric
+    # blob along the line of sight that the free search can prefer. The better-fitting cylinder wins.
+    up = np.asarray(hold.up, float) / np.linalg.norm(hold.up)
+    u1, u2 = _frame_for(up)
+    upright = np.outer(np.cos(ang), u1) + np.outer(np.sin(ang), u2)
+    sym_up = find_symmetry(sample, rng, tolerance_mm=3.0, normals=upright, offsets=5, offset_range=0.15,
+                           refine_top=3, iterations=10, particles=16, max_eval_points=500)
+    fits = []
+    for found_sym in (sym, sym_up):
+        if found_sym is None:
+            continue
+        found = _axis_from_symmetry(sample, found_sym.normal, found_sym.offset_mm, rng, opt)
+        if found is None:
+            continue
+        fit = _fit_from_start(hold, pts, *found, opt, found_sym.score)
+        if fit is not None:
+            fits.append(fit)
+    if not fits:
         return None
-    found = _axis_from_symmetry(sample, sym.normal, sym.offset_mm, rng, opt)
-    if found is None:
-        return None
-    axis0, point0, radius0 = found
+    # The one explaining the most points on its surface, among those fitting about as tightly as the
+    # tightest (a short stub along the line of sight fits a few points tightly).
+    tight = min(f.rms_mm for f in fits)
+    return max((f for f in fits if f.rms_mm <= 1.5 * tight), key=lambda f: f.inliers)
+
+
+def _fit_from_start(hold: Hold, pts: np.ndarray, axis0: np.ndarray, point0: np.ndarray, radius0: float,
+                    opt: CylinderOptions, sym_score: float) -> CylinderFit | None:
     # Refine: select the points near the current cylinder, fit, and again with a narrower band; from
     # the second round on without grazing silhouette points (where stereo is least sure).
     axis, point, radius = axis0, point0, radius0
@@ -258,7 +280,7 @@ def fit_cylinder(hold: Hold, rng: np.random.Generator, opt: CylinderOptions) -> 
     res = np.linalg.norm(d - np.outer(d @ axis, axis), axis=1) - radius
     base = point + axis * lo
     return CylinderFit(hold.index, base, axis, float(radius), float(hi - lo), int(on.sum()),
-                       float(np.sqrt(np.mean(res[on] ** 2))), 0.0 if sym is None else sym.score)
+                       float(np.sqrt(np.mean(res[on] ** 2))), sym_score)
 
 
 def _surface_extent(pts: np.ndarray, axis: np.ndarray, point: np.ndarray, radius: float
