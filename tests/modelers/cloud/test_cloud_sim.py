@@ -61,7 +61,7 @@ def test_replay_of_a_log_without_the_object_says_cannot_model(tmp_path: Path, cl
     sample = SCENE.parent / "sample_office_room_lasers_s1.mcap"
     if not sample.is_file():
         pytest.skip(f"sample recording {sample} not found")
-    for mode in ("chair", "furniture", "box", "cylinder"):
+    for mode in ("chair", "cylinder"):  # (all four in-process: test_cloud_modelers.py)
         replayed = cli("replay", sample, "--modeler", mode, "--json", "--no-progress")
         assert replayed.code == 0, replayed
         (r,) = [json.loads(line) for line in replayed.out.splitlines() if line.startswith("{")]
