@@ -209,12 +209,34 @@ def fit_cylinder(hold: Hold, rng: np.random.Generator, opt: CylinderOptions) -> 
     normals = np.vstack([through_eye, direction_grid(3, 80)])
     sym = find_symmetry(sample, rng, tolerance_mm=3.0, normals=normals, offsets=5, offset_range=0.15,
                         refine_top=3, iterations=10, particles=16, max_eval_points=500)
-    if sym is None:
+    # Also the symmetry planes containing the vertical (world up when the head's pose is known): a can is
+    # usually held upright, and looked at from above its top and the hand holding it make a symmetric
+    # blob along the line of sight that the free search can prefer. The better-fitting cylinder wins.
+    up = np.asarray(hold.up, float) / np.linalg.norm(hold.up)
+    u1, u2 = _frame_for(up)
+    upright = np.outer(np.cos(ang), u1) + np.outer(np.sin(ang), u2)
+    sym_up = find_symmetry(sample, rng, tolerance_mm=3.0, normals=upright, offsets=5, offset_range=0.15,
+                           refine_top=3, iterations=10, particles=16, max_eval_points=500)
+    fits = []
+    for found_sym in (sym, sym_up):
+        if found_sym is None:
+            continue
+        found = _axis_from_symmetry(sample, found_sym.normal, found_sym.offset_mm, rng, opt)
+        if found is None:
+            continue
+        fit = _fit_from_start(hold, pts, *found, opt, found_sym.score)
+        if fit is not None:
+            fits.append(fit)
+    if not fits:
         return None
-    found = _axis_from_symmetry(sample, sym.normal, sym.offset_mm, rng, opt)
-    if found is None:
-        return None
-    axis0, point0, radius0 = found
+    # The one explaining the most points on its surface, among those fitting about as tightly as the
+    # tightest (a short stub along the line of sight fits a few points tightly).
+    tight = min(f.rms_mm for f in fits)
+    return max((f for f in fits if f.rms_mm <= 1.5 * tight), key=lambda f: f.inliers)
+
+
+def _fit_from_start(hold: Hold, pts: np.ndarray, axis0: np.ndarray, point0: np.ndarray, radius0: float,
+                    opt: CylinderOptions, sym_score: float) -> CylinderFit | None:
     # Refine: select the points near the current cylinder, fit, and again with a narrower band; from
     # the second round on without grazing silhouette points (where stereo is least sure).
     axis, point, radius = axis0, point0, radius0
@@ -258,7 +280,7 @@ def fit_cylinder(hold: Hold, rng: np.random.Generator, opt: CylinderOptions) -> 
     res = np.linalg.norm(d - np.outer(d @ axis, axis), axis=1) - radius
     base = point + axis * lo
     return CylinderFit(hold.index, base, axis, float(radius), float(hi - lo), int(on.sum()),
-                       float(np.sqrt(np.mean(res[on] ** 2))), 0.0 if sym is None else sym.score)
+                       float(np.sqrt(np.mean(res[on] ** 2))), sym_score)
 
 
 def _surface_extent(pts: np.ndarray, axis: np.ndarray, point: np.ndarray, radius: float
@@ -284,7 +306,31 @@ def _surface_extent(pts: np.ndarray, axis: np.ndarray, point: np.ndarray, radius
     first, last = dense[0], dense[-1]
     inside = tv[(idx >= first) & (idx <= last)]
     lo, hi = np.percentile(inside, [0.2, 99.8])
-    return float(lo), float(hi), on
+    return _rim(inside, float(lo), +1), _rim(inside, float(hi), -1), on
+
+
+def _rim(t: np.ndarray, end: float, inward: int, reach_mm: float = 10.0) -> float:
+    """Where a rim lies along the axis, near the extreme ``end`` of the side points ``t``: the peak of the
+    rim's edge points (a ring seen edge-on is a dense cluster), not the extreme, which the points' noise
+    along the axis pushes outwards by a few mm. The extreme when no rim cluster stands out (a hand
+    hides that end: then the side's lines simply stop)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    lo, hi = float(t.min()), float(t.max())
+    if hi - lo < 4 * reach_mm:
+        return end
+    hist, edges = np.histogram(t, bins=max(int(np.ceil(hi - lo)), 3), range=(lo, hi))
+    density = gaussian_filter1d(hist.astype(np.float64), 1.5)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    near = (centres - end) * inward
+    window = (near >= -1.0) & (near <= reach_mm)
+    middle = (centres > lo + 2 * reach_mm) & (centres < hi - 2 * reach_mm)
+    if not window.any() or not middle.any():
+        return end
+    k = np.flatnonzero(window)[np.argmax(density[window])]
+    if density[k] < 2.0 * np.median(density[middle]):
+        return end
+    return float(centres[k])
 
 
 class CylinderModeler(Modeler):

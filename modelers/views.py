@@ -279,3 +279,72 @@ def refine_plane_over_frames(posed: Sequence[PosedFrame], normal: np.ndarray, of
     n /= np.linalg.norm(n)
     rho = float((np.asarray(anchors) @ n * w).sum() / w.sum())
     return n, rho
+
+
+def floor_level_mm(points: np.ndarray, camera_positions: np.ndarray, min_points: int = 150,
+                   min_spread_mm: float = 800.0) -> float | None:
+    """World height (mm) of the floor in a merged cloud, or None if no floor is seen.
+
+    The floor is the strongest horizontal level of edge points 1.3-2.1 m below the eyes (a standing
+    wearer's) that spreads ≥ ``min_spread_mm`` across: a chair seat is narrower, and the stereo
+    mismatches that scatter below the floor make a broad, weaker band.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) == 0 or len(camera_positions) == 0:
+        return None
+    eye_z = float(np.median(np.asarray(camera_positions)[:, 2]))
+    low = p[(p[:, 2] < eye_z - 1300.0) & (p[:, 2] > eye_z - 2100.0)]
+    if len(low) < min_points:
+        return None
+    from scipy.ndimage import gaussian_filter1d
+
+    z = low[:, 2]
+    lo, hi = float(z.min()) - 20.0, float(z.max()) + 20.0
+    bins = max(int(np.ceil((hi - lo) / 2.0)), 3)
+    hist, edges = np.histogram(z, bins=bins, range=(lo, hi))
+    density = gaussian_filter1d(hist.astype(np.float64), 5.0)
+    peaks = np.flatnonzero((density[1:-1] >= density[:-2]) & (density[1:-1] > density[2:])) + 1
+    for k in peaks[np.argsort(-density[peaks])]:
+        centre = 0.5 * (edges[k] + edges[k + 1])
+        near = low[np.abs(z - centre) < 25.0]
+        if len(near) < min_points:
+            continue
+        spread = np.percentile(near[:, :2], 95, axis=0) - np.percentile(near[:, :2], 5, axis=0)
+        if float(spread.max()) >= min_spread_mm:
+            return float(np.median(near[:, 2]))
+    return None
+
+
+def lift_to_floor(cloud: WorldCloud, posed: Sequence[PosedFrame], floor_z_mm: float
+                  ) -> tuple[WorldCloud, list[PosedFrame]]:
+    """The cloud and frames shifted in height so the floor at ``floor_z_mm`` comes to z = 0."""
+    shift = np.array([0.0, 0.0, floor_z_mm])
+    lifted = dataclasses.replace(cloud, points_mm=cloud.points_mm - shift,
+                                 camera_positions=cloud.camera_positions - shift)
+    frames = [dataclasses.replace(
+        f, origin_mm=f.origin_mm - shift, points_mm=f.points_mm - shift,
+        world_from_camera=None if f.world_from_camera is None else
+        RigidTransform(f.world_from_camera.rotation, f.world_from_camera.translation - shift)) for f in posed]
+    return lifted, frames
+
+
+def floor_or_reason(cloud: WorldCloud, posed: Sequence[PosedFrame] = ()) -> float | str:
+    """The floor's height in the world frame of ``cloud``.
+
+    A world frame with the eyes at a standing height (> 0.9 m) has its origin on the floor (the
+    convention; ground truth, or odometry anchored to the floor): 0. One whose origin is at the head
+    (visual odometry starts there) gets the floor from the points (:func:`floor_level_mm`), refined in
+    each frame's inverse depth when ``posed`` is given; if no floor is seen, a reason.
+    """
+    eye_z = float(np.median(cloud.camera_positions[:, 2])) if len(cloud.camera_positions) else 0.0
+    if eye_z > 900.0:
+        return 0.0
+    level = floor_level_mm(cloud.points_mm, cloud.camera_positions)
+    if level is None:
+        return ("the floor was not seen and the world frame's origin is not on the floor "
+                f"(eyes at z = {eye_z:.0f} mm); look down at the floor in front of the object for a moment")
+    if posed:
+        refit = refine_plane_over_frames(posed, np.array([0.0, 0.0, 1.0]), level, 50.0)
+        if refit is not None and refit[0][2] > 0.99 and abs(refit[1] / refit[0][2] - level) < 50.0:
+            level = refit[1] / refit[0][2]
+    return float(level)
