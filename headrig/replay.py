@@ -442,6 +442,7 @@ class Replay:
         span = _log_span(self.reader)
         t_wall0 = time.monotonic()
         log0: int | None = None
+        t_pace0 = t_wall0
         last_progress = 0.0
         for env in self.reader.messages(self.topics):
             if self._stop:
@@ -449,8 +450,11 @@ class Replay:
             if log0 is None:
                 log0 = env.log_time_ns
                 stats.first_log_time_ns = log0
+                # the schedule starts at the first message, not before the first chunk was read and
+                # decoded: otherwise the opening messages would come late and then in a burst
+                t_pace0 = time.monotonic()
             if self.speed is not None:
-                due = t_wall0 + (env.log_time_ns - log0) / 1e9 / self.speed
+                due = t_pace0 + (env.log_time_ns - log0) / 1e9 / self.speed
                 delay = due - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
