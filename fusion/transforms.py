@@ -199,3 +199,87 @@ class TransformBuffer:
             return True
         except LookupError:
             return False
+
+    # ------------------------------------------------------------------ vectorised lookups
+
+    def _links_to_root(self, frame: str) -> list[tuple[str, str]]:
+        """The chain ``frame → … → root`` as (child, parent) pairs (tree structure does not depend on time)."""
+        links: list[tuple[str, str]] = []
+        current, seen = frame, {frame}
+        while True:
+            if current in self._static:
+                parent = self._static[current][0]
+            elif current in self._dynamic:
+                parent = self._dynamic[current][0]
+            else:
+                return links
+            if parent in seen:
+                raise LookupError(f"transform cycle through {parent!r}")
+            seen.add(parent)
+            links.append((current, parent))
+            current = parent
+
+    def _link_many(self, child: str, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``T_parent_child`` at every stamp: rotations N×3×3, translations N×3, and which stamps it covers."""
+        n = len(stamps)
+        if child in self._static:
+            rigid = self._static[child][1]
+            return (np.broadcast_to(rigid.rotation, (n, 3, 3)), np.broadcast_to(rigid.translation, (n, 3)),
+                    np.ones(n, dtype=bool))
+        _, knots, values = self._dynamic[child]
+        if not knots:
+            return np.full((n, 3, 3), np.nan), np.full((n, 3), np.nan), np.zeros(n, dtype=bool)
+        knot_ns = np.asarray(knots, dtype=np.int64)
+        ok = (stamps >= knot_ns[0] - self.extrapolation_ns) & (stamps <= knot_ns[-1] + self.extrapolation_ns)
+        translations = np.stack([v.translation for v in values])
+        if len(knots) == 1:
+            return (np.broadcast_to(values[0].rotation, (n, 3, 3)),
+                    np.broadcast_to(translations[0], (n, 3)), ok)
+        # Interpolate in seconds relative to the first knot (int64 ns would lose precision as float).
+        knot_s = (knot_ns - knot_ns[0]) * 1e-9
+        query_s = np.clip((stamps - knot_ns[0]) * 1e-9, 0.0, knot_s[-1])
+        slerp = Slerp(knot_s, Rotation.from_matrix(np.stack([v.rotation for v in values])))
+        rotations = slerp(query_s).as_matrix()
+        position = np.column_stack([np.interp(query_s, knot_s, translations[:, k]) for k in range(3)])
+        return rotations, position, ok
+
+    def lookup_many(self, target: str, source: str, stamps_ns: Iterable[int] | np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``T_target_source`` at many stamps at once: (rotations N×3×3, translations N×3 in metres, ok N).
+
+        Same interpolation and extrapolation rules as :meth:`lookup`, vectorised (one slerp per link for
+        all stamps), for consumers that need a pose per laser beam or per image. ``ok`` is False where a
+        link is not known at that stamp (those rows hold the nearest value; do not use them). Raises
+        ``LookupError`` only when the two frames are not connected at all.
+        """
+        stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        n = len(stamps)
+        if target == source:
+            return np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), np.zeros((n, 3)), np.ones(n, dtype=bool)
+        up_source = [source] + [p for _, p in self._links_to_root(source)]
+        up_target = [target] + [p for _, p in self._links_to_root(target)]
+        common = next((f for f in up_source if f in up_target), None)
+        if common is None:
+            raise LookupError(f"no transform chain between {target!r} and {source!r}")
+        ok = np.ones(n, dtype=bool)
+
+        def compose_up(frame: str) -> tuple[np.ndarray, np.ndarray]:
+            nonlocal ok
+            rot = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+            trans = np.zeros((n, 3))
+            current = frame
+            while current != common:
+                link_rot, link_trans, link_ok = self._link_many(current, stamps)
+                ok = ok & link_ok
+                trans = np.einsum("nij,nj->ni", link_rot, trans) + link_trans
+                rot = link_rot @ rot
+                current = (self._static[current][0] if current in self._static
+                           else self._dynamic[current][0])
+            return rot, trans
+
+        rot_cs, trans_cs = compose_up(source)   # T_common_source
+        rot_ct, trans_ct = compose_up(target)   # T_common_target
+        rot_tc = np.transpose(rot_ct, (0, 2, 1))
+        rotation = rot_tc @ rot_cs
+        translation = np.einsum("nij,nj->ni", rot_tc, trans_cs - trans_ct)
+        return rotation, translation, ok

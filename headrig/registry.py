@@ -38,10 +38,15 @@ DECODERS: dict[str, str] = {}
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "modelers": "headrig.benchmarks.modelers:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
-MODELERS: dict[str, str] = {}
+MODELERS: dict[str, str] = {
+    "room": "headrig.modelers.room:RoomModeler",
+    "door": "headrig.modelers.door:DoorModeler",
+    "table": "headrig.modelers.table:TableModeler",
+}
 
 _GROUPS = {
     "headrig.devices": DEVICE_KINDS,

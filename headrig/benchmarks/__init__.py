@@ -1,0 +1,1 @@
+"""Benchmarks behind `headrig bench AREA --json`."""

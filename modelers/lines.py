@@ -1,0 +1,356 @@
+"""Robust 2-D line extraction from ordered laser points, and small 1-D/2-D estimators the laser modelers share.
+
+Line extraction is split-and-merge (Nguyen et al. 2007 found it the best speed/correctness trade-off of six
+methods; ../shared/reference/modelers.md §3.4 measured ~1.4 ms per 1 081-beam scan here, against 34 ms for
+sequential RANSAC and 4.3 ms for ``cv2.HoughLinesPointSet``):
+
+1. **breakpoints** where consecutive returns are farther apart than a beam at that range and incidence can
+   explain (the adaptive breakpoint detector of Borges & Aldon, plus the range noise), or where beams are
+   missing;
+2. **split** each run at the point farthest from the chord through its ends while that distance exceeds
+   ``k_split`` range-noise sigmas (iterative end-point fit, the same test ``cv2.approxPolyDP`` makes);
+3. **refit** every piece by total least squares, iteratively reweighted (Tukey biweight on the
+   noise-normalised residual), so a few mixed pixels or a chair leg do not tilt a wall;
+4. **merge** neighbouring pieces whose union still fits one line within the noise.
+
+All lengths are millimetres. Noise follows the URG-04LX specification unless told otherwise:
+``sigma(r) = max(10 mm, 1 % of r)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: URG-04LX datasheet accuracy: ±10 mm below 1 m, ±1 % of the range beyond.
+URG_NOISE_FLOOR_MM = 10.0
+URG_NOISE_FRACTION = 0.01
+
+
+def range_sigma_mm(ranges_mm: np.ndarray, floor_mm: float = URG_NOISE_FLOOR_MM,
+                   fraction: float = URG_NOISE_FRACTION) -> np.ndarray:
+    """Range noise (one sigma, mm) of each return: the larger of a floor and a fraction of the range."""
+    return np.maximum(floor_mm, fraction * np.asarray(ranges_mm, dtype=float))
+
+
+@dataclass(frozen=True, slots=True)
+class LineFit:
+    """A total-least-squares line: points p with ``normal · p = offset``; ``direction`` ⟂ ``normal``."""
+
+    centroid: np.ndarray
+    direction: np.ndarray
+    normal: np.ndarray
+    offset: float
+    rms_mm: float
+    count: int
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """Signed distances of N×2 points from the line (positive on the ``normal`` side)."""
+        return np.asarray(points, float) @ self.normal - self.offset
+
+    def along(self, points: np.ndarray) -> np.ndarray:
+        """Coordinates of N×2 points along ``direction``, from the centroid."""
+        return (np.asarray(points, float) - self.centroid) @ self.direction
+
+
+def fit_line(points: np.ndarray, weights: np.ndarray | None = None) -> LineFit:
+    """Weighted total-least-squares line through N×2 points (N ≥ 2).
+
+    The closed form of the 2×2 scatter matrix's principal direction, θ = ½·atan2(2 sxy, sxx − syy).
+    """
+    pts = np.asarray(points, dtype=float)
+    w = np.ones(len(pts)) if weights is None else np.asarray(weights, dtype=float)
+    wsum = float(w.sum())
+    if len(pts) < 2 or wsum <= 0:
+        raise ValueError(f"a line needs at least 2 weighted points, got {len(pts)} (weight {wsum})")
+    cx, cy = (w @ pts / wsum).tolist()
+    d = pts - (cx, cy)
+    (sxx, sxy), (_, syy) = ((d.T * w) @ d / wsum).tolist()
+    theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    c, s = math.cos(theta), math.sin(theta)
+    normal = np.array([-s, c])
+    centroid = np.array([cx, cy])
+    # A canonical sign: the normal points away from the origin of the points' frame (the sensor), so
+    # ``offset`` is the (positive) distance from the sensor to the line.
+    offset = float(normal @ centroid)
+    if offset < 0:
+        normal, offset = -normal, -offset
+    direction = np.array([-normal[1], normal[0]])
+    minor = max(0.5 * (sxx + syy) - math.hypot(0.5 * (sxx - syy), sxy), 0.0)
+    return LineFit(centroid, direction, normal, offset, math.sqrt(minor), len(pts))
+
+
+def robust_fit_line(points: np.ndarray, sigma_mm: np.ndarray | float, iterations: int = 2,
+                    tukey_c: float = 4.0) -> tuple[LineFit, np.ndarray]:
+    """TLS line refit with Tukey-biweight reweighting on residual / sigma; returns (fit, weights)."""
+    pts = np.asarray(points, dtype=float)
+    sig = np.asarray(sigma_mm, dtype=float)
+    if sig.ndim == 0:
+        sig = np.full(len(pts), float(sig))
+    weights = 1.0 / sig**2
+    fit = fit_line(pts, weights)
+    for _ in range(iterations):
+        u = fit.distances(pts) / (tukey_c * sig)
+        tukey = np.where(np.abs(u) < 1.0, (1.0 - u**2) ** 2, 0.0)
+        if np.count_nonzero(tukey) < 2:
+            break
+        weights = tukey / sig**2
+        fit = fit_line(pts, weights)
+    return fit, weights
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    """A line segment extracted from an ordered run of points ``[start, stop)`` of the input."""
+
+    start: int
+    stop: int
+    fit: LineFit
+    #: end points: the first and last inlier projected onto the fitted line
+    p0: np.ndarray
+    p1: np.ndarray
+
+    @property
+    def length_mm(self) -> float:
+        return float(np.linalg.norm(self.p1 - self.p0))
+
+    @property
+    def count(self) -> int:
+        return self.stop - self.start
+
+    @property
+    def angle_rad(self) -> float:
+        """Direction of the normal, atan2(ny, nx)."""
+        return float(np.arctan2(self.fit.normal[1], self.fit.normal[0]))
+
+
+def breakpoints(points: np.ndarray, ranges_mm: np.ndarray, beam_angle_rad: np.ndarray,
+                sigma_mm: np.ndarray, lambda_deg: float = 10.0, max_missing_beams: int = 3) -> np.ndarray:
+    """Indices i where a new run starts between point i-1 and i (Borges & Aldon's adaptive test).
+
+    Two neighbours are one surface if their distance is below ``r·sin Δφ / sin(λ − Δφ) + 3σ``: the spacing a
+    surface at incidence angle up to 90°−λ produces at range r, plus the noise. Runs also break where more
+    than ``max_missing_beams`` beams in a row gave no return.
+    """
+    if len(points) < 2:
+        return np.zeros(0, dtype=int)
+    step = np.abs(np.diff(beam_angle_rad))
+    lam = np.deg2rad(lambda_deg)
+    r_prev = np.minimum(ranges_mm[:-1], ranges_mm[1:])
+    dphi = np.minimum(step, lam * 0.9)
+    limit = r_prev * np.sin(dphi) / np.sin(lam - dphi) + 3.0 * np.maximum(sigma_mm[:-1], sigma_mm[1:])
+    gap = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    typical_step = np.median(step) if len(step) else 0.0
+    missing = step > (max_missing_beams + 0.5) * typical_step if typical_step > 0 else np.zeros_like(gap, bool)
+    return np.flatnonzero((gap > limit) | missing) + 1
+
+
+class _Moments:
+    """Prefix sums of weighted first and second moments: the TLS line of any index range in O(1)."""
+
+    def __init__(self, points: np.ndarray, weights: np.ndarray) -> None:
+        x, y, w = points[:, 0], points[:, 1], weights
+        stack = np.column_stack([w, w * x, w * y, w * x * x, w * y * y, w * x * y])
+        self.cum = np.vstack([np.zeros(6), np.cumsum(stack, axis=0)])
+
+    def fit(self, a: int, b: int) -> tuple[float, float, float, float, float]:
+        """(cx, cy, theta of the direction, rms across the line, weight) of points a..b-1."""
+        sw, sx, sy, sxx, syy, sxy = (self.cum[b] - self.cum[a]).tolist()
+        cx, cy = sx / sw, sy / sw
+        vxx, vyy, vxy = sxx / sw - cx * cx, syy / sw - cy * cy, sxy / sw - cx * cy
+        theta = 0.5 * math.atan2(2.0 * vxy, vxx - vyy)
+        minor = max(0.5 * (vxx + vyy) - math.hypot(0.5 * (vxx - vyy), vxy), 0.0)
+        return cx, cy, theta, math.sqrt(minor), sw
+
+
+def _split(points: np.ndarray, sigma_mm: np.ndarray, start: int, stop: int, k_split: float,
+           min_points: int, out: list[tuple[int, int]]) -> None:
+    stack = [(start, stop)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < min_points:
+            continue
+        # chord through the mean of the first and last three points: one noisy end point would tilt it
+        e = min(3, (b - a) // 4) or 1
+        p, q = points[a:a + e].mean(axis=0), points[b - e:b].mean(axis=0)
+        chord = q - p
+        norm = float(np.hypot(chord[0], chord[1]))
+        seg = points[a:b]
+        if norm < 1e-9:
+            dist = np.linalg.norm(seg - p, axis=1)
+        else:
+            dist = np.abs((seg - p) @ np.array([-chord[1], chord[0]]) / norm)
+        # A corner is a run of points off the chord, noise is point by point: test the distance averaged over
+        # 5 neighbours against its own (√5 smaller) noise, so a single 3-sigma return does not split a wall.
+        if b - a >= 5:
+            smooth = np.convolve(dist, np.ones(5) / 5.0, mode="same")
+            smooth[:2], smooth[-2:] = dist[:2], dist[-2:]
+        else:
+            smooth = dist
+        ratio = smooth / (k_split * sigma_mm[a:b] / np.sqrt(5.0))
+        i = int(np.argmax(ratio))
+        if ratio[i] > 1.0 and 0 < i < b - a - 1:
+            stack.append((a + i, b))
+            stack.append((a, a + i + 1))
+        else:
+            out.append((a, b))
+
+
+def _segment_from(points: np.ndarray, sigma_mm: np.ndarray, a: int, b: int, robust: bool) -> Segment:
+    part, sig = points[a:b], sigma_mm[a:b]
+    if robust:
+        fit, weights = robust_fit_line(part, sig, iterations=1)
+        inl = np.flatnonzero(weights > 0)
+    else:
+        fit = fit_line(part, 1.0 / sig**2)
+        inl = np.flatnonzero(np.abs(fit.distances(part)) < 3.0 * sig)
+    if len(inl) == 0:
+        inl = np.array([0, b - a - 1])
+    first, last = part[inl[0]], part[inl[-1]]
+    p0 = first - (float(first @ fit.normal) - fit.offset) * fit.normal
+    p1 = last - (float(last @ fit.normal) - fit.offset) * fit.normal
+    return Segment(a, b, fit, p0, p1)
+
+
+def split_and_merge(points: np.ndarray, ranges_mm: np.ndarray, beam_angle_rad: np.ndarray,
+                    sigma_mm: np.ndarray | None = None, k_split: float = 3.0, min_points: int = 6,
+                    min_length_mm: float = 100.0, merge_angle_deg: float = 3.0,
+                    robust: bool = True) -> list[Segment]:
+    """Line segments in one scan's ordered returns.
+
+    ``points`` N×2 (mm, in any frame where the scan is planar: the laser's own or levelled world x/y),
+    ``ranges_mm`` and ``beam_angle_rad`` per point (the beam's angle in the scan, used for the breakpoint
+    test), ``sigma_mm`` the range noise per point (default: URG-04LX spec). Returns the segments in scan
+    order, each with at least ``min_points`` points and ``min_length_mm`` length. ``robust`` refits the
+    final segments with Tukey reweighting (otherwise one weighted TLS fit each).
+    """
+    pts = np.asarray(points, dtype=float)
+    rng = np.asarray(ranges_mm, dtype=float)
+    sig = range_sigma_mm(rng) if sigma_mm is None else np.asarray(sigma_mm, dtype=float)
+    if len(pts) < min_points:
+        return []
+    cuts = breakpoints(pts, rng, np.asarray(beam_angle_rad, dtype=float), sig)
+    bounds = np.concatenate([[0], cuts, [len(pts)]]).astype(int)
+    pieces: list[tuple[int, int, int]] = []
+    for run_id in range(len(bounds) - 1):
+        run: list[tuple[int, int]] = []
+        _split(pts, sig, int(bounds[run_id]), int(bounds[run_id + 1]), k_split, min_points, run)
+        run.sort()
+        pieces.extend((run_id, x, y) for x, y in run)
+    if not pieces:
+        return []
+    moments = _Moments(pts, 1.0 / sig**2)
+    sig2_cum = np.concatenate([[0.0], np.cumsum(sig**2)])
+    # Merge neighbours of one run (no breakpoint between them) that are one line within the noise.
+    merged: list[tuple[int, int, int, float]] = []     # run, a, b, theta
+    cos_limit = math.cos(math.radians(merge_angle_deg))
+    for run_id, a, b in pieces:
+        theta = moments.fit(a, b)[2]
+        if merged and merged[-1][0] == run_id:
+            _, pa, _, ptheta = merged[-1]
+            if abs(math.cos(theta - ptheta)) > cos_limit:
+                _, _, jtheta, jrms, _ = moments.fit(pa, b)
+                noise = math.sqrt((sig2_cum[b] - sig2_cum[pa]) / (b - pa))
+                if jrms < 1.2 * noise:
+                    merged[-1] = (run_id, pa, b, jtheta)
+                    continue
+        merged.append((run_id, a, b, theta))
+    out = []
+    for _, a, b, _ in merged:
+        if b - a < min_points:
+            continue
+        seg = _segment_from(pts, sig, a, b, robust)
+        if seg.length_mm >= min_length_mm:
+            out.append(seg)
+    return out
+
+
+# --------------------------------------------------------------------------- 1-D edges
+
+
+@dataclass(frozen=True, slots=True)
+class Edge:
+    """Where a boundary lies on a line: ``position`` (midpoint of the bracket), ``low``/``high`` the last
+    sample of one class and the first of the other, and how many samples disagree with it."""
+
+    position: float
+    low: float
+    high: float
+    errors: int
+    samples: int
+
+    @property
+    def width(self) -> float:
+        return self.high - self.low
+
+
+def edge_between(positions: np.ndarray, inside: np.ndarray, inside_is_low: bool = True) -> Edge | None:
+    """The threshold t that best separates two labelled sample sets on a line.
+
+    ``inside`` samples are expected below t (``inside_is_low``) and the others above it. Among all
+    thresholds the one with the fewest misplaced samples wins, and the result is the midpoint of the gap
+    between its neighbouring samples, so an edge sampled by many scans at different phases is located to a
+    fraction of one sample's spacing. None if either class is empty.
+    """
+    pos = np.asarray(positions, dtype=float)
+    lab = np.asarray(inside, dtype=bool)
+    if not inside_is_low:
+        pos, lab = -pos, lab
+    if not lab.any() or lab.all():
+        return None
+    order = np.argsort(pos, kind="stable")
+    pos, lab = pos[order], lab[order]
+    # errors(k) with the threshold between sample k-1 and k: outside samples before k + inside samples from k.
+    outside_before = np.concatenate([[0], np.cumsum(~lab)])
+    inside_from = np.concatenate([np.cumsum(lab[::-1])[::-1], [0]])
+    errors = outside_before + inside_from
+    best = int(errors.min())
+    ks = np.flatnonzero(errors == best)
+    # Several equally good thresholds: take the middle one (robust to one stray sample at either end).
+    k = int(ks[len(ks) // 2])
+    low = pos[k - 1] if k > 0 else pos[0]
+    high = pos[k] if k < len(pos) else pos[-1]
+    mid = 0.5 * (low + high)
+    if not inside_is_low:
+        mid, low, high = -mid, -high, -low
+    return Edge(float(mid), float(low), float(high), best, len(pos))
+
+
+# --------------------------------------------------------------------------- orientation histograms
+
+
+def dominant_axis_angle(angles_rad: np.ndarray, weights: np.ndarray, period_rad: float = np.pi / 2,
+                        window_rad: float = np.deg2rad(4.0)) -> float:
+    """The dominant direction of a set of line angles modulo ``period`` (π/2 for a rectangle's walls).
+
+    A weighted circular mean of ``angle·2π/period`` around the strongest histogram peak (so lines of other
+    orientations do not pull it). Returns an angle in [-period/2, period/2).
+    """
+    ang = np.asarray(angles_rad, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    if len(ang) == 0:
+        raise ValueError("no line angles to take a dominant direction from")
+    k = 2 * np.pi / period_rad
+    folded = np.mod(ang * k + np.pi, 2 * np.pi) - np.pi          # in [-π, π)
+    bins = 180
+    hist, edges = np.histogram(folded, bins=bins, range=(-np.pi, np.pi), weights=w)
+    # circular smoothing over ±window
+    half = max(1, int(round(window_rad * k / (2 * np.pi / bins))))
+    kernel = np.ones(2 * half + 1)
+    smooth = np.convolve(np.concatenate([hist[-half:], hist, hist[:half]]), kernel, mode="valid")
+    peak = 0.5 * (edges[int(np.argmax(smooth))] + edges[int(np.argmax(smooth)) + 1])
+    for _ in range(3):
+        diff = np.mod(folded - peak + np.pi, 2 * np.pi) - np.pi
+        near = np.abs(diff) < window_rad * k
+        if not near.any():
+            break
+        peak = peak + float(np.average(diff[near], weights=w[near]))
+    peak = np.mod(peak + np.pi, 2 * np.pi) - np.pi
+    return float(peak / k)
+
+
+def rotation_2d(angle_rad: float) -> np.ndarray:
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s], [s, c]])
