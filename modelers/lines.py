@@ -354,3 +354,109 @@ def dominant_axis_angle(angles_rad: np.ndarray, weights: np.ndarray, period_rad:
 def rotation_2d(angle_rad: float) -> np.ndarray:
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, -s], [s, c]])
+
+
+# --------------------------------------------------------------------------- edges of openings
+
+
+@dataclass(frozen=True, slots=True)
+class OpeningEdge:
+    """An opening's edge located on a wall plane (see :func:`opening_edge`)."""
+
+    position: float
+    low: float            # the flat bottom of the cost: the edge lies in [low, high]
+    high: float
+    wall_hits: int        # rays that hit the wall within ``search`` of the edge, on the wall side
+    opening_rays: int     # rays that entered the opening within ``search`` of the edge
+    cost: float
+    thickness: float = 0.0  # the wall hypothesis that won (min_wall_mm or 0)
+
+    @property
+    def measured(self) -> bool:
+        return self.wall_hits >= 4 and self.opening_rays >= 4
+
+
+def _edge_costs(q: np.ndarray, r: np.ndarray, k: np.ndarray, sig: np.ndarray, rate: np.ndarray,
+                grid: np.ndarray, thickness: float, cap: float = 9.0) -> np.ndarray:
+    """Total misfit of the rays for each candidate edge in ``grid`` (see :func:`opening_edge`)."""
+    u = q[None, :] - grid[:, None]                          # G×N, > 0: the ray crossed inside the opening
+    rb = np.where(np.isfinite(r), r, 1e9)[None, :]
+    sb = sig[None, :]
+    wall_side = np.minimum((rb / sb) ** 2, cap)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pred = np.where(k[None, :] > 1e-6, u / k[None, :], np.inf)
+    # a return that is clearly a surface at the plane, inside the opening: unlikely if nothing is there
+    at_plane = np.minimum(np.maximum(3.0 - rb / sb, 0.0) ** 2, cap)
+    if thickness > 0:
+        face_depth = np.where(np.isfinite(pred), pred, np.inf) * rate[None, :]
+        must_hit = face_depth <= thickness                 # the edge face is met inside any wall
+        finite_pred = np.where(np.isfinite(pred), pred, 0.0)
+        on_face = np.minimum(((rb - finite_pred) / sb) ** 2, cap)
+        stopped_deep = rb * rate[None, :] > thickness        # stopped beyond the wall: something else
+        short = (rb < finite_pred - 3.0 * sb) & ~stopped_deep
+        maybe = np.where(short, on_face, 0.0)
+        open_side = np.where(must_hit, on_face, np.where(np.isfinite(pred), maybe, at_plane))
+    else:
+        open_side = at_plane
+    return np.where(u <= 0, wall_side, open_side).sum(axis=1)
+
+
+def opening_edge(q: np.ndarray, r: np.ndarray, k: np.ndarray, sigma: np.ndarray, coarse: float,
+                 search: float = 150.0, step: float = 0.5, depth_rate: np.ndarray | None = None,
+                 min_wall_mm: float = 40.0) -> OpeningEdge | None:
+    """Where a wall ends and an opening begins, from the rays that cross the wall's plane near the edge.
+
+    ``q``: each ray's crossing point on the wall plane, along the axis across the edge, increasing into the
+    opening (the wall is at q < edge); ``r``: measured range minus the range to that crossing (≈ 0 for a
+    wall return, larger for a ray that went through, +inf for no return); ``k``: how fast the ray, past the
+    plane, moves back toward the wall side along q per mm of range (> 0: it will meet the edge's face, the
+    jamb of a door or the soffit of its lintel); ``depth_rate``: how fast it goes deeper through the wall;
+    ``sigma``: range noise.
+
+    A ray crossing at u = q − e > 0 inside the opening that moves back at rate k meets the edge face
+    u / k further on. Two hypotheses are scored, each ray's misfit a truncated square in noise units:
+
+    * **a wall with depth** (at least ``min_wall_mm``): where the face is met within that depth the return
+      must be there; beyond it, a return short of the face that is still inside the wall is a misfit and
+      anything else is allowed (past the wall, e.g. the opened leaf of an outward door);
+    * **a thin wall**: rays inside the opening must go through.
+
+    On the wall side every ray must return at the plane. The edge is the best position of the better
+    hypothesis on a fine grid (the middle of its flat minimum), so returns from the jamb pin the edge
+    instead of biasing it, and an edge sampled by many scans is located to a fraction of the beam
+    spacing. Rays stopped short of the plane (occluded) must be left out by the caller. None if there are
+    no rays near ``coarse``.
+    """
+    q = np.asarray(q, float)
+    near = np.abs(q - coarse) <= search
+    if np.count_nonzero(near) < 2:
+        return None
+    q, r, k, sig = q[near], np.asarray(r, float)[near], np.asarray(k, float)[near], np.asarray(sigma, float)[near]
+    rate = np.ones(len(q)) if depth_rate is None else np.maximum(np.asarray(depth_rate, float)[near], 1e-3)
+
+    def flat_bounds(grid: np.ndarray, cost: np.ndarray) -> tuple[float, float, float]:
+        i_min = int(np.argmin(cost))
+        best_c = float(cost[i_min])
+        lo_i = hi_i = i_min
+        while lo_i > 0 and cost[lo_i - 1] <= best_c + 0.5:
+            lo_i -= 1
+        while hi_i < len(grid) - 1 and cost[hi_i + 1] <= best_c + 0.5:
+            hi_i += 1
+        return float(grid[lo_i]), float(grid[hi_i]), best_c
+
+    # coarse to fine: a 2 mm grid over the whole search, then ``step`` around its best
+    coarse_step = max(2.0, step)
+    grid = np.arange(coarse - search, coarse + search + coarse_step / 2, coarse_step)
+    best_cost, best_thickness, best_grid = np.inf, 0.0, grid
+    for thickness in (min_wall_mm, 0.0):
+        cost = _edge_costs(q, r, k, sig, rate, grid, thickness)
+        if cost.min() < best_cost:
+            best_cost, best_thickness, best_costs = float(cost.min()), thickness, cost
+    low, high, _ = flat_bounds(best_grid, best_costs)
+    fine = np.arange(low - 2 * coarse_step, high + 2 * coarse_step + step / 2, step)
+    fine_cost = _edge_costs(q, r, k, sig, rate, fine, best_thickness)
+    low, high, best_cost = flat_bounds(fine, fine_cost)
+    edge = 0.5 * (low + high)
+    hits = int(np.count_nonzero((q < edge) & (np.abs(r) < 3.0 * sig)))
+    through = int(np.count_nonzero((q > edge) & ((r > 3.0 * sig) | ~np.isfinite(r))))
+    return OpeningEdge(edge, low, high, hits, through, best_cost, best_thickness)

@@ -210,6 +210,7 @@ def scans_to_rays(scans: Sequence[LaserScan], poses: PoseSource) -> ScanRays:
     # readings below the sensor's minimum are not measurements
     range_min = np.repeat([s.range_min_mm for s in scans], n_beams)
     ranges = np.where(np.isfinite(ranges) & (ranges < range_min), np.nan, ranges)
+    ranges = np.where(mixed_pixels(ranges, scan_idx), np.nan, ranges)
     frac = beam_idx / np.maximum(n_beams[scan_idx] - 1, 1)
     local = np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])
     rotated = _rodrigues(local, frac[:, None] * rel_rotvec[scan_idx])
@@ -217,6 +218,33 @@ def scans_to_rays(scans: Sequence[LaserScan], poses: PoseSource) -> ScanRays:
     origin = t0[scan_idx] + frac[:, None] * (t1 - t0)[scan_idx]
     return ScanRays(frame, starts, scan_idx, beam_idx, angles, ranges, origin, direction, r0, t0, source,
                     np.array([s.range_max_mm for s in scans], dtype=float))
+
+
+def mixed_pixels(ranges_mm: np.ndarray, scan: np.ndarray, min_jump_mm: float = 50.0) -> np.ndarray:
+    """Returns that are mixed pixels: a beam straddling a depth jump reports a range between the two surfaces.
+
+    Flagged: a lone intermediate step, i.e. a return that differs from both neighbours (same scan) by more
+    than the noise and ``min_jump_mm``, in the same direction, while the steps beyond its neighbours are
+    less than half as big (a plateau on each side, not a ramp such as a floor at grazing incidence).
+    """
+    r = np.where(np.isfinite(ranges_mm), ranges_mm, np.nan)
+    n = len(r)
+    out = np.zeros(n, bool)
+    if n < 4:
+        return out
+    d = np.diff(r)                                          # d[i] = r[i+1] - r[i]
+    same = np.diff(scan) == 0
+    d = np.where(same, d, np.nan)
+    thr = np.maximum(min_jump_mm, 3.0 * np.maximum(10.0, 0.01 * np.nan_to_num(r, nan=0.0)))
+    left = np.concatenate([[np.nan], d])                    # r[i] - r[i-1]
+    right = np.concatenate([d, [np.nan]])                   # r[i+1] - r[i]
+    outer_left = np.concatenate([[np.nan, np.nan], d[:-1]])  # r[i-1] - r[i-2]
+    outer_right = np.concatenate([d[1:], [np.nan, np.nan]])  # r[i+2] - r[i+1]
+    with np.errstate(invalid="ignore"):
+        step = np.minimum(np.abs(left), np.abs(right))
+        cond = (np.abs(left) > thr) & (np.abs(right) > thr) & (np.sign(left) == np.sign(right))
+        cond &= ~(np.abs(outer_left) >= 0.5 * step) & ~(np.abs(outer_right) >= 0.5 * step)
+    return cond
 
 
 def group_by_frame(scans: Sequence[LaserScan]) -> dict[str, list[LaserScan]]:

@@ -298,6 +298,7 @@ def cast(scene: Scene, o: np.ndarray, d: np.ndarray, hand: Hand | None = None,
             idx = np.flatnonzero(through)
             start = exit_p[idx] + 1e-3 * d[idx]
             t_tun, n_tun = ray_box(start, d[idx], tunnel, inside=True)
+            t_tun = np.where(np.isfinite(t_tun), t_tun, 0.0)
             tun_p = start + t_tun[:, None] * d[idx]
             far_face = ((tun_p[:, :2] - org) @ inw) < -scene.wall_thickness_mm + 1.0
             t_total = t_room[idx] + t_tun
