@@ -131,7 +131,8 @@ class DoorModeler(Modeler):
             yaw = dominant_axis_angle(np.array([math.atan2(s.normal[1], s.normal[0]) for s in segs]),
                                       np.array([s.length for s in segs]))
             yaw = math.radians(canonical_yaw(yaw))
-        offsets = choose_walls(segs, yaw)
+        # a wall, not an open leaf (≤ 1 m) standing off it
+        offsets = choose_walls(segs, yaw, min_coverage_mm=1100.0)
         if not offsets:
             return self.cannot_model("no wall found in front of the wearer", stamp)
         walls = {name: _Wall(name, off, yaw) for name, off in offsets.items()}
@@ -219,6 +220,9 @@ class DoorModeler(Modeler):
             if hinge is None and knob.get("hinge") is not None:
                 hinge = knob["hinge"]
         # naming and position
+        for other in walls.values():
+            if other.axis != wall.axis:
+                other.offset = _refine_side_wall(rays, other, shift)
         name, offset, offset_source = self._position(wall, walls, edge_lo, edge_hi, room)
         model["wall"] = name
         model["offset_mm"] = None if offset is None else round(offset, 1)
@@ -396,10 +400,12 @@ class _RaySet:
 
 def _gaps(c: dict[str, np.ndarray], bin_mm: float = 20.0) -> list[tuple[float, float, float]]:
     """Runs along the wall where rays went through it: (s_lo, s_hi, number of rays through)."""
-    keep = (c["z"] > 250.0) & (c["z"] < 1850.0) & (c["r"] > -3.0 * c["sigma"])
+    height = (c["z"] > 250.0) & (c["z"] < 1850.0)
+    keep = height & (c["r"] > -3.0 * c["sigma"])
     s, r, sig = c["s"][keep], c["r"][keep], c["sigma"][keep]
     if len(s) < 10:
         return []
+    blocked_s = c["s"][height & (c["r"] <= -3.0 * c["sigma"])]     # something in front of the wall there
     through = (r > 3.0 * sig) | ~np.isfinite(r)
     hit = ~through
     lo, hi = float(s.min()), float(s.max())
@@ -423,10 +429,11 @@ def _gaps(c: dict[str, np.ndarray], bin_mm: float = 20.0) -> list[tuple[float, f
             elif j - last_open > 3:
                 break
         a, b = lo + i * bin_mm, lo + (last_open + 1) * bin_mm
-        # an opening is bounded by wall on both sides
-        left_wall = wall_bin[max(0, i - 4):i].any()
-        right_wall = wall_bin[last_open + 1:last_open + 5].any()
-        if MIN_WIDTH_MM - 100 <= b - a <= MAX_WIDTH_MM and (left_wall or right_wall):
+        # an opening is closed on both sides: by wall, or by something standing in front of it (the leaf)
+        left = wall_bin[max(0, i - 4):i].any() or bool(np.any((blocked_s > a - 100.0) & (blocked_s < a + 40.0)))
+        right = wall_bin[last_open + 1:last_open + 5].any() or bool(
+            np.any((blocked_s > b - 40.0) & (blocked_s < b + 100.0)))
+        if MIN_WIDTH_MM - 100 <= b - a <= MAX_WIDTH_MM and left and right:
             gaps.append((a, b, float(n_through[i:last_open + 1].sum())))
         i = last_open + 1
     return gaps
@@ -442,7 +449,7 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
     rays.
     """
     t0, t1 = int(rays.stamp.min()), int(rays.stamp.max())
-    starts = np.arange(t0, t1 + 1, window_ns // 2)        # half-overlapping windows
+    starts = np.arange(t0, max(t1 - window_ns, t0) + 1, window_ns // 2)   # full, half-overlapping windows
     per_window: list[tuple[int, _Wall, float, float, float]] = []
     crossings = {name: rays.crossings(w) for name, w in walls.items()}
     for ws in starts:
@@ -464,17 +471,93 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
     for g in per_window:
         if g[1] is ref[1]:
             by_start.setdefault(g[0], []).append(g)
-    for ws in sorted((w for w in by_start if w < last), reverse=True):
+    c_ref = crossings[ref[1].name]
+    order = sorted(by_start, reverse=True)
+    found = {}
+    for ws in order:
         match = [g for g in by_start[ws] if abs(g[2] - ref[2]) < 30.0 and abs(g[3] - ref[3]) < 30.0]
-        if not match:
+        if match:
+            found[ws] = (match[0], _window_edges(c_ref, (c_ref["stamp"] >= ws) & (c_ref["stamp"] < ws + window_ns),
+                                                 ref[2], ref[3]))
+    # the reference state: the median of the latest three windows' edges (one odd window cannot set it)
+    latest = [found[ws][1] for ws in order if ws in found][:3]
+    seed = [tuple(_median_or_none([e[i] for e in latest]) for i in (0, 1))]
+    accepted: list[tuple[float | None, float | None]] = []
+    same = []
+    misses = 0
+    for ws in order:
+        match_edges = found.get(ws)
+        edges = match_edges[1] if match_edges else (None, None)
+        if match_edges and _consistent(edges, accepted or seed):
+            accepted.append(edges)
+            same.append(match_edges[0])
+            misses = 0
+            continue
+        misses += 1
+        if misses >= 2 and same:
             break
-        same.append(match[0])
+    if not same:
+        same = [ref]
     when = np.zeros(len(rays.stamp), bool)
     for g in same:
         when |= (rays.stamp >= g[0]) & (rays.stamp < g[0] + window_ns)
     lo = float(np.median([g[2] for g in same]))
     hi = float(np.median([g[3] for g in same]))
     return ref[1], lo, hi, when
+
+
+def _refine_side_wall(rays: _RaySet, side: _Wall, shift: np.ndarray) -> float:
+    """A wall perpendicular to the door's, located precisely from its returns (Tukey-weighted), each scan's
+    return corrected by that scan's shift along the door's wall (the same pose error)."""
+    ok = np.isfinite(rays.range) & rays.horizontal
+    pts = rays.origin[ok, :2] + rays.range[ok, None] * rays.direction[ok, :2]
+    q = side.aligned(pts)[:, side.axis] - shift[rays.scan[ok]]
+    sig = rays.sigma[ok]
+    near = np.abs(q - side.offset) < 150.0
+    if np.count_nonzero(near) < 20:
+        return side.offset
+    q, sig = q[near], sig[near]
+    est = float(np.median(q))
+    for _ in range(4):
+        u = (q - est) / (4.0 * sig)
+        w = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0) / sig**2
+        if w.sum() <= 0:
+            break
+        est = float(np.sum(w * q) / np.sum(w))
+    return est
+
+
+def _median_or_none(values: list[float | None]) -> float | None:
+    vals = [v for v in values if v is not None]
+    return float(np.median(vals)) if vals else None
+
+
+def _consistent(edges: tuple[float | None, float | None], accepted: list[tuple[float | None, float | None]]
+                ) -> bool:
+    """Whether a window's edges match those accepted so far (the leaf at rest): the width within 6 mm of
+    their median when both edges are jambs, else the one measured edge within 8 mm."""
+    if not accepted:
+        return edges[0] is not None or edges[1] is not None
+    widths = [b - a for a, b in accepted if a is not None and b is not None]
+    if widths and edges[0] is not None and edges[1] is not None:
+        return abs((edges[1] - edges[0]) - float(np.median(widths))) <= 6.0
+    for i in (0, 1):
+        vals = [e[i] for e in accepted if e[i] is not None]
+        if vals and edges[i] is not None:
+            return abs(edges[i] - float(np.median(vals))) <= 8.0
+    return False
+
+
+def _window_edges(c: dict[str, np.ndarray], m: np.ndarray, lo: float, hi: float
+                  ) -> tuple[float | None, float | None]:
+    """Both side edges from one window's rays (None where not measured), near the coarse ones."""
+    band = m & (c["z"] > 250.0) & (c["z"] < 1850.0) & (c["r"] > -3.0 * c["sigma"])
+    out: list[float | None] = []
+    for sign, coarse in ((1.0, lo), (-1.0, hi)):
+        e = opening_edge(sign * c["s"][band], c["r"][band], -sign * c["d_along"][band], c["sigma"][band],
+                         sign * coarse, search=60.0, step=1.0, depth_rate=c["d_axis"][band])
+        out.append(sign * e.position if e is not None and e.measured and e.high - e.low < 20.0 else None)
+    return out[0], out[1]
 
 
 def _lintel(cross: dict[str, np.ndarray], lo: float, hi: float):  # type: ignore[no-untyped-def]

@@ -7,9 +7,11 @@ Here the grasp is located on the arm's axis instead:
 1. **Skin** in each image: YCrCb chroma box (Cr 135..175, Cb 80..128, the usual Chai & Ngan range narrowed
    toward the centre) with a brightness floor, cleaned by opening/closing; the hand is the largest region
    of a plausible size.
-2. **Arm axis**: the principal axis of the region. If the region runs into the image border, an arm enters
-   there: the **distal end** is the region's extreme point along the axis away from that border (the
-   knuckles). A region inside the image is a hand alone; its centroid is the grasp.
+2. **Arm axis**: the principal axis of the region. A region that runs into the image border, or is
+   elongated (a bare forearm, its sleeve not skin), holds an arm: it comes from the border it touches, else
+   from below (the wearer's body is below the camera); the **distal end** is the region's extreme point
+   along the axis away from it (the knuckles). A compact region inside the image is a hand alone; its
+   centroid is the grasp.
 3. **Stereo**: the distal end and the region's centroid are triangulated from the left and right images
    (``cv2.undistortPoints`` + ``cv2.triangulatePoints`` with the rig's camera extrinsics); the 3-D arm
    direction is centroid → distal end. The grasp centre (the knob) lies half a fist length behind the
@@ -37,6 +39,8 @@ SKIN_CR = (135, 175)
 SKIN_CB = (80, 128)
 SKIN_Y_MIN = 50
 MAX_FRAMES = 60
+#: a region whose principal axes differ this much (variance ratio) holds a forearm, not a hand alone
+ELONGATED = 4.0
 
 
 def skin_mask(rgb: np.ndarray, encoding: str = "rgb8") -> np.ndarray:
@@ -66,14 +70,18 @@ def hand_points(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: f
     centroid = pts.mean(axis=0)
     h, w = mask.shape
     border = (xs <= 1) | (ys <= 1) | (xs >= w - 2) | (ys >= h - 2)
-    if not border.any():
-        return centroid, centroid, False
     cov = np.cov((pts - centroid).T)
     evals, evecs = np.linalg.eigh(cov)
     axis = evecs[:, 1]
-    entry = pts[border].mean(axis=0)
+    elongated = evals[1] > ELONGATED * max(evals[0], 1e-9)
+    if not border.any() and not elongated:
+        return centroid, centroid, False               # a hand alone: no arm to bias the centroid
+    if border.any():
+        entry = pts[border].mean(axis=0)               # the arm enters the view there
+    else:
+        entry = centroid + np.array([0.0, 1.0])        # from the wearer's body, below the camera
     if (entry - centroid) @ axis > 0:
-        axis = -axis                                    # point away from where the arm enters
+        axis = -axis                                    # point away from where the arm comes from
     proj = (pts - centroid) @ axis
     tip = pts[proj >= proj.max() - 2.0].mean(axis=0)
     return tip, centroid, True

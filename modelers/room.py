@@ -220,13 +220,14 @@ def world_segments(rays: ScanRays, scans: np.ndarray) -> list[WallSegment]:
     return out
 
 
-def choose_walls(segments: list[WallSegment], yaw: float) -> dict[str, float]:
+def choose_walls(segments: list[WallSegment], yaw: float, min_coverage_mm: float = 300.0) -> dict[str, float]:
     """The offset (in the frame rotated by ``-yaw``) of each of the four walls that was seen.
 
     Per side, segments are grouped by offset. The wall is the group with the most coverage along the wall,
     or a group farther out (by at most a furniture depth, 1 m) that is long too (≥ 300 mm and a quarter of
     the best) and does not lie beyond the perpendicular walls' ends: the wall behind tall furniture, not a
-    corridor wall seen through a door.
+    corridor wall seen through a door. A side whose best group covers less than ``min_coverage_mm`` has no
+    wall.
     """
     rot = rotation_2d(-yaw)
     cos_tol = math.cos(math.radians(AXIS_TOLERANCE_DEG))
@@ -256,7 +257,8 @@ def choose_walls(segments: list[WallSegment], yaw: float) -> dict[str, float]:
                 current = []
             current.append(c)
         groups[name] = out
-    best = {name: max(gs, key=lambda g: g.coverage) for name, gs in groups.items() if gs}
+    best = {name: max(gs, key=lambda g: g.coverage) for name, gs in groups.items()
+            if gs and max(g.coverage for g in gs) >= min_coverage_mm}
     chosen: dict[str, float] = {}
     for name, b in best.items():
         sign = 1.0 if name[1] == "1" else -1.0
