@@ -99,6 +99,17 @@ class Subscription:
             self._queue.append(envelope)
             self._cond.notify_all()
 
+    def inject(self, envelope: Envelope) -> None:
+        """Queue a control envelope for this consumer only, in order with what was published before it.
+
+        Bypasses the topic filter, the size bound and the drop policy: a control marker is never dropped.
+        """
+        with self._cond:
+            if self._closed:
+                return
+            self._queue.append(envelope)
+            self._cond.notify_all()
+
     def _evict_oldest_of(self, topic: str) -> bool:
         for i, queued in enumerate(self._queue):
             if queued.topic == topic:
@@ -120,6 +131,23 @@ class Subscription:
             self.delivered += 1
             self._cond.notify_all()
             return envelope
+
+    def get_many(self, max_items: int = 256, timeout: float | None = None) -> list[Envelope]:
+        """Everything queued (up to ``max_items``) in one go; waits up to ``timeout`` s for the first.
+
+        One lock round-trip per batch instead of per message: what a busy writer thread wants.
+        """
+        with self._cond:
+            if not self._queue:
+                if self._closed:
+                    return []
+                self._cond.wait_for(lambda: self._queue or self._closed, timeout)
+            n = min(max_items, len(self._queue))
+            out = [self._queue.popleft() for _ in range(n)]
+            self.delivered += n
+            if n:
+                self._cond.notify_all()
+            return out
 
     def __iter__(self) -> Iterator[Envelope]:
         while True:

@@ -64,15 +64,25 @@ class CounterUnwrapper:
 
 @dataclass(frozen=True, slots=True)
 class ClockModel:
-    """host_ns = offset_ns + (1 + drift) * device_ns, valid around ``reference_device_ns``."""
+    """host_ns = offset_ns + (1 + drift) * (device_ns - reference_device_ns).
+
+    ``offset_ns`` is a float for convenience, but a float64 only resolves ~256 ns at today's UNIX times, so the
+    model also keeps the exact integer ``host_reference_ns`` and the small ``offset_residual_ns`` above it;
+    :meth:`to_host_ns` uses those.
+    """
 
     offset_ns: float
     drift: float
     reference_device_ns: int
     samples: int
+    host_reference_ns: int = 0
+    offset_residual_ns: float = 0.0
 
-    def to_host_ns(self, device_ns: int) -> int:
-        return round(self.offset_ns + (device_ns - self.reference_device_ns) * (1.0 + self.drift))
+    def to_host_ns(self, device_ns: float) -> int:
+        step = (device_ns - self.reference_device_ns) * (1.0 + self.drift)
+        if self.host_reference_ns:
+            return self.host_reference_ns + round(self.offset_residual_ns + step)
+        return round(self.offset_ns + step)
 
     @property
     def drift_ppm(self) -> float:
@@ -85,7 +95,14 @@ class OffsetDriftEstimator:
     ``window`` pairs are kept (e.g. 600 = one minute of 10 Hz scans); the lower-envelope fit is redone every
     ``refit_every`` pairs. ``latency_ns`` is the known minimum transport delay (e.g. the time the bytes of a
     scan take at the link's baud rate): it is subtracted, since arrival times alone cannot reveal it.
-    With fewer than ``min_pairs_for_drift`` pairs only the offset is estimated.
+    With fewer than ``min_pairs_for_drift`` pairs only the offset is estimated. A fitted drift beyond
+    ``max_abs_drift`` is dropped (offset only), or with ``clamp_drift`` held at that bound: right for a
+    crystal-clocked device whose arrivals can be late for long stretches, where the envelope's slope is then
+    not to be trusted beyond what the oscillator can physically do. ``drift_prior`` (the spread of drifts
+    the device's oscillator can have, e.g. 50e-6) shrinks a fitted drift towards 0 when the envelope does
+    not hold the floor of the pairs throughout the window (late arrivals for long stretches make its slope
+    a guess): the window is cut in 8 segments, and the highest segment floor above the line, over the
+    window's span, is the slope's uncertainty.
     """
 
     def __init__(
@@ -95,6 +112,8 @@ class OffsetDriftEstimator:
         latency_ns: int = 0,
         min_pairs_for_drift: int = 20,
         max_abs_drift: float = 1e-3,
+        clamp_drift: bool = False,
+        drift_prior: float | None = None,
     ) -> None:
         if window < 2:
             raise ValueError(f"window must hold at least 2 pairs, found {window}")
@@ -104,6 +123,8 @@ class OffsetDriftEstimator:
         self.latency_ns = latency_ns
         self._min_pairs_for_drift = min_pairs_for_drift
         self._max_abs_drift = max_abs_drift
+        self._clamp_drift = clamp_drift
+        self._drift_prior = drift_prior
         self._model: ClockModel | None = None
 
     def add(self, device_ns: int, host_arrival_ns: int) -> None:
@@ -143,31 +164,45 @@ class OffsetDriftEstimator:
         n = len(d)
         if n < self._min_pairs_for_drift or d[-1] - d[0] <= 0:
             offset = float(np.min(y))
-            self._model = ClockModel(h0 + offset, 0.0, ref, n)
+            self._model = ClockModel(h0 + offset, 0.0, ref, n, h0, offset)
             return
         slope, intercept = _lower_envelope_line(d, y)
-        if abs(slope) > self._max_abs_drift:
+        if self._drift_prior and slope:
+            residual = y - (slope * d + intercept)
+            floors = [float(seg.min()) for seg in np.array_split(residual, 8) if seg.size]
+            sigma = max(floors) / max(float(d[-1] - d[0]), 1.0)
+            weight = self._drift_prior**2 / (self._drift_prior**2 + sigma**2)
+            if weight < 1.0:
+                slope *= weight
+                intercept = float(np.min(y - slope * d))
+        if abs(slope) > self._max_abs_drift and self._clamp_drift:
+            slope = float(np.sign(slope)) * self._max_abs_drift
+            intercept = float(np.min(y - slope * d))
+        elif abs(slope) > self._max_abs_drift:
             # a clock this far off is not drift but a step (device reset, host clock jump): offset only
             slope = 0.0
             intercept = float(np.min(y))
-        self._model = ClockModel(h0 + intercept, slope, ref, n)
+        self._model = ClockModel(h0 + intercept, slope, ref, n, h0, intercept)
 
 
 def _lower_envelope_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """Line under all (x, y) minimising the summed gap: the lower-hull edge spanning mean(x)."""
     order = np.argsort(x, kind="stable")
-    xs, ys = x[order], y[order]
+    x_mean = float(np.mean(x))
+    # plain floats: the monotone chain indexes element by element, which numpy scalars make ~5x slower
+    xs: list[float] = x[order].tolist()
+    ys: list[float] = y[order].tolist()
     hull: list[int] = []
     for i in range(len(xs)):
+        xi, yi = xs[i], ys[i]
         while len(hull) >= 2:
             i0, i1 = hull[-2], hull[-1]
-            cross = (xs[i1] - xs[i0]) * (ys[i] - ys[i0]) - (ys[i1] - ys[i0]) * (xs[i] - xs[i0])
+            cross = (xs[i1] - xs[i0]) * (yi - ys[i0]) - (ys[i1] - ys[i0]) * (xi - xs[i0])
             if cross <= 0:
                 hull.pop()
             else:
                 break
         hull.append(i)
-    x_mean = float(np.mean(xs))
     for a, b in itertools.pairwise(hull):
         if xs[a] <= x_mean <= xs[b] and xs[b] > xs[a]:
             slope = (ys[b] - ys[a]) / (xs[b] - xs[a])
