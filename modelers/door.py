@@ -188,12 +188,12 @@ class DoorModeler(Modeler):
             if swing == "in":
                 # the leaf stands in the room at the hinge edge and hides the wall beyond it: that edge is
                 # where the leaf's visible face meets the wall, moved out by the leaf's thickness
-                shift = thickness / max(math.sin(math.radians(leaf["angle_deg"])), 0.3)
-                if hinge == "low" and (edge_lo is None or leaf["s_wall"] - shift < edge_lo - 15.0):
-                    edge_lo = leaf["s_wall"] - shift
+                leaf_shift = thickness / max(math.sin(math.radians(leaf["angle_deg"])), 0.3)
+                if hinge == "low" and (edge_lo is None or leaf["s_wall"] - leaf_shift < edge_lo - 15.0):
+                    edge_lo = leaf["s_wall"] - leaf_shift
                     edge_method["low"] = "leaf"
-                if hinge == "high" and (edge_hi is None or leaf["s_wall"] + shift > edge_hi + 15.0):
-                    edge_hi = leaf["s_wall"] + shift
+                if hinge == "high" and (edge_hi is None or leaf["s_wall"] + leaf_shift > edge_hi + 15.0):
+                    edge_hi = leaf["s_wall"] + leaf_shift
                     edge_method["high"] = "leaf"
         if edge_lo is None or edge_hi is None:
             side = "low" if edge_lo is None else "high"
