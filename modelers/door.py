@@ -189,10 +189,11 @@ class DoorModeler(Modeler):
                 # the leaf stands in the room at the hinge edge and hides the wall beyond it: that edge is
                 # where the leaf's visible face meets the wall, moved out by the leaf's thickness
                 leaf_shift = thickness / max(math.sin(math.radians(leaf["angle_deg"])), 0.3)
-                if hinge == "low" and (edge_lo is None or leaf["s_wall"] - leaf_shift < edge_lo - 15.0):
+                # (the jamb behind it is hidden too: rays near it end on the leaf, so the leaf decides)
+                if hinge == "low":
                     edge_lo = leaf["s_wall"] - leaf_shift
                     edge_method["low"] = "leaf"
-                if hinge == "high" and (edge_hi is None or leaf["s_wall"] + leaf_shift > edge_hi + 15.0):
+                if hinge == "high":
                     edge_hi = leaf["s_wall"] + leaf_shift
                     edge_method["high"] = "leaf"
         if edge_lo is None or edge_hi is None:

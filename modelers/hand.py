@@ -35,7 +35,7 @@ from headrig.fusion.transforms import TransformBuffer
 from headrig.messages import CameraInfo, StereoFramePair
 
 FIST_HALF_LENGTH_MM = 45.0
-SKIN_CR = (135, 175)
+SKIN_CR = (146, 175)
 SKIN_CB = (80, 128)
 SKIN_Y_MIN = 50
 MAX_FRAMES = 60
