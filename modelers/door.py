@@ -46,6 +46,7 @@ from headrig.modelers.common import (
     surface_height_mm,
     text_marker,
 )
+from headrig.modelers.hand import HandSighting, knob_from_hand, sight_hand
 from headrig.modelers.lines import dominant_axis_angle, fit_line, opening_edge, range_sigma_mm, rotation_2d
 from headrig.modelers.room import choose_walls, world_segments
 from headrig.modelers.scans import PoseSource, PoseUnavailable, ScanRays, classify_scans, evenly, rays_for
@@ -87,14 +88,21 @@ class DoorModeler(Modeler):
     def __init__(self, context: ModelingContext | None = None) -> None:
         super().__init__(context)
         self.inputs = ScanCollector()
-        self.stereo: list[StereoFramePair] = []
+        self.hands: list[HandSighting] = []
+        self.stereo_frames = 0
+        self._no_hand_reason = ""
         self.camera_info: dict[str, CameraInfo] = {}
 
     def feed(self, topic: str, message: Any, log_time_ns: int) -> None:
         if self.inputs.feed(message):
             return
         if isinstance(message, StereoFramePair):
-            self.stereo.append(message)
+            self.stereo_frames += 1
+            seen = sight_hand(message)
+            if isinstance(seen, str):
+                self._no_hand_reason = seen
+            else:
+                self.hands.append(seen)
         elif isinstance(message, CameraInfo):
             self.camera_info[message.frame_id] = message
 
@@ -255,14 +263,16 @@ class DoorModeler(Modeler):
 
     def _knob(self, wall: _Wall, edge_lo: float, edge_hi: float, hinge: str | None,
               floor_z: float) -> dict[str, Any] | None:
-        from headrig.modelers.hand import knob_from_hand
-
-        if not self.stereo:
+        if not self.stereo_frames:
             self._knob_reason = "no stereo images in the door session: the knob height needs the hand"
+            return None
+        if not self.hands:
+            self._knob_reason = ("no hand found in the stereo images (skin-coloured region seen by both "
+                                 f"cameras): {self._no_hand_reason}")
             return None
         lo_w, hi_w = wall.world_point(edge_lo), wall.world_point(edge_hi)
         inward = -wall.sign * (wall.rot @ np.eye(2)[wall.axis])
-        found = knob_from_hand(self.stereo, self.camera_info, self.context.transforms, lo_w, hi_w, inward,
+        found = knob_from_hand(self.hands, self.camera_info, self.context.transforms, lo_w, hi_w, inward,
                                hinge, floor_z)
         if isinstance(found, str):
             self._knob_reason = found

@@ -26,6 +26,7 @@ Here the grasp is located on the arm's axis instead:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -38,7 +39,6 @@ FIST_HALF_LENGTH_MM = 45.0
 SKIN_CR = (146, 175)
 SKIN_CB = (80, 128)
 SKIN_Y_MIN = 50
-MAX_FRAMES = 60
 #: a region whose principal axes differ this much (variance ratio) holds a forearm, not a hand alone
 ELONGATED = 4.0
 
@@ -95,21 +95,44 @@ def _normalise(px: np.ndarray, k: np.ndarray, d: np.ndarray) -> np.ndarray:
     return cv2.undistortPoints(px.reshape(-1, 1, 2).astype(np.float64), k, d).reshape(-1, 2)
 
 
-def knob_from_hand(pairs: Sequence[StereoFramePair], infos: Mapping[str, CameraInfo],
+@dataclass(frozen=True, slots=True)
+class HandSighting:
+    """The hand in one stereo pair: (distal end, centroid) pixels in each image and whether an arm was seen."""
+
+    stamp_ns: int
+    left_px: tuple[np.ndarray, np.ndarray]
+    right_px: tuple[np.ndarray, np.ndarray]
+    arm_seen: bool
+    left_frame_id: str
+    right_frame_id: str
+    encoding: str
+
+
+def sight_hand(pair: StereoFramePair) -> HandSighting | str:
+    """Find the hand in both images of a pair (done as frames arrive: ~2 ms at 320x240), or say why not."""
+    if pair.encoding not in ("rgb8", "bgr8"):
+        return f"stereo images are {pair.encoding!r}: finding the hand needs colour"
+    hl = hand_points(skin_mask(pair.left, pair.encoding))
+    hr = hand_points(skin_mask(pair.right, pair.encoding))
+    if hl is None or hr is None or hl[2] != hr[2]:
+        return "no hand"
+    return HandSighting(pair.stamp_ns, (hl[0], hl[1]), (hr[0], hr[1]), hl[2], pair.left_frame_id,
+                        pair.right_frame_id, pair.encoding)
+
+
+def knob_from_hand(sightings: Sequence[HandSighting], infos: Mapping[str, CameraInfo],
                    transforms: TransformBuffer, edge_lo_xy: np.ndarray, edge_hi_xy: np.ndarray,
                    inward_xy: np.ndarray, hinge: str | None, floor_z_mm: float) -> dict[str, Any] | str:
-    """The knob (grasp) from the stereo pairs, or a sentence saying why not."""
-    if not pairs:
-        return "no stereo images in the door session"
-    left_id, right_id = pairs[0].left_frame_id, pairs[0].right_frame_id
+    """The knob (grasp) from the hand's sightings, or a sentence saying why not."""
+    if not sightings:
+        return "no hand found in the stereo images (skin-coloured region seen by both cameras)"
+    left_id, right_id = sightings[0].left_frame_id, sightings[0].right_frame_id
     if left_id not in infos or right_id not in infos:
         return f"no camera_info for {left_id!r}/{right_id!r}: the hand cannot be triangulated"
-    if pairs[0].encoding not in ("rgb8", "bgr8"):
-        return f"stereo images are {pairs[0].encoding!r}: finding the hand needs colour"
     k_l, d_l = _camera(infos[left_id])
     k_r, d_r = _camera(infos[right_id])
     try:
-        t_rl = transforms.lookup(right_id, left_id, pairs[0].stamp_ns)   # left camera -> right camera
+        t_rl = transforms.lookup(right_id, left_id, sightings[0].stamp_ns)   # left camera -> right camera
         r_rl, t_rl_m = t_rl.rotation, t_rl.translation * 1000.0
     except LookupError:
         p = infos[right_id].p
@@ -118,29 +141,23 @@ def knob_from_hand(pairs: Sequence[StereoFramePair], infos: Mapping[str, CameraI
         r_rl, t_rl_m = np.eye(3), np.array([p[3] / p[0] * 1000.0, 0.0, 0.0])
     proj_l = np.hstack([np.eye(3), np.zeros((3, 1))])
     proj_r = np.hstack([r_rl, t_rl_m.reshape(3, 1)])
-    chosen = list(pairs) if len(pairs) <= MAX_FRAMES else [
-        pairs[i] for i in np.unique(np.linspace(0, len(pairs) - 1, MAX_FRAMES).round().astype(int))]
     found: list[tuple[int, np.ndarray, bool]] = []
-    for pair in chosen:
-        hl = hand_points(skin_mask(pair.left, pair.encoding))
-        hr = hand_points(skin_mask(pair.right, pair.encoding))
-        if hl is None or hr is None or hl[2] != hr[2]:
-            continue
-        pts_l = _normalise(np.array([hl[0], hl[1]]), k_l, d_l)
-        pts_r = _normalise(np.array([hr[0], hr[1]]), k_r, d_r)
+    for seen in sightings:
+        pts_l = _normalise(np.array(seen.left_px), k_l, d_l)
+        pts_r = _normalise(np.array(seen.right_px), k_r, d_r)
         x = cv2.triangulatePoints(proj_l, proj_r, pts_l.T, pts_r.T)
         xyz = (x[:3] / x[3]).T                              # mm in the left camera frame
         if not np.all(np.isfinite(xyz)) or not (150.0 < xyz[0, 2] < 1600.0):
             continue
-        if hl[2]:
+        if seen.arm_seen:
             arm = xyz[0] - xyz[1]
             norm = float(np.linalg.norm(arm))
             grasp = xyz[0] - FIST_HALF_LENGTH_MM * arm / norm if norm > 20.0 else xyz[1]
         else:
             grasp = xyz[1]
-        found.append((pair.stamp_ns, grasp, hl[2]))
+        found.append((seen.stamp_ns, grasp, seen.arm_seen))
     if not found:
-        return "no hand found in the stereo images (skin-coloured region seen by both cameras)"
+        return "the hand seen in the stereo images could not be triangulated"
     stamps = np.array([f[0] for f in found], dtype=np.int64)
     rot, trans, ok = transforms.lookup_many("world", left_id, stamps)
     world = np.einsum("nij,nj->ni", rot, np.array([f[1] for f in found])) + trans * 1000.0
