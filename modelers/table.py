@@ -105,6 +105,8 @@ class TableModeler(Modeler):
         sig = np.maximum(range_sigma_mm(np.where(np.isfinite(rays.range_mm[ok]), rays.range_mm[ok], 0.0)), 10.0)
         dirs = rays.direction[ok]
         hit = np.abs(r) < 3.0 * sig
+        # a return at the top's height on a wall or a leg is not the top: the top is flat along the scan
+        hit &= _flat_along_scan(rays)[ok]
         if np.count_nonzero(hit) < 30:
             return self.cannot_model("the table top was hit by too few beams to outline it", stamp,
                                      height_mm=round(height, 1))
@@ -169,6 +171,20 @@ class TableModeler(Modeler):
         view = TopView(f"table {size[0]:.0f} x {size[1]:.0f} mm, height {height:.0f} mm",
                        subsample(xy[hit]), (outline,))
         return ModelOutput(result, tuple(markers), (Mesh("table", verts, faces),), view)
+
+
+def _flat_along_scan(rays: ScanRays, max_slope: float = 0.35) -> np.ndarray:
+    """Per beam: its return and a neighbouring one (same scan) lie on a near-horizontal surface."""
+    rng = np.where(np.isfinite(rays.range_mm), rays.range_mm, np.nan)
+    pts = rays.origin_mm + rng[:, None] * rays.direction
+    d = np.diff(pts, axis=0)
+    same = np.diff(rays.scan) == 0
+    with np.errstate(invalid="ignore"):
+        flat = same & (np.abs(d[:, 2]) <= max_slope * np.hypot(d[:, 0], d[:, 1]))
+    out = np.zeros(len(rng), bool)
+    out[:-1] |= flat
+    out[1:] |= flat
+    return out
 
 
 def _floor_per_scan(rays: ScanRays, fallback: float) -> np.ndarray:
