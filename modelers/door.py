@@ -484,20 +484,21 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
             by_start.setdefault(g[0], []).append(g)
     c_ref = crossings[ref[1].name]
     order = sorted(by_start, reverse=True)
-    found = {}
-    for ws in order:
-        match = [g for g in by_start[ws] if abs(g[2] - ref[2]) < 30.0 and abs(g[3] - ref[3]) < 30.0]
+    found: dict[int, tuple[tuple[int, _Wall, float, float, float], tuple[float | None, float | None]]] = {}
+    for start in order:
+        match = [g for g in by_start[start] if abs(g[2] - ref[2]) < 30.0 and abs(g[3] - ref[3]) < 30.0]
         if match:
-            found[ws] = (match[0], _window_edges(c_ref, (c_ref["stamp"] >= ws) & (c_ref["stamp"] < ws + window_ns),
-                                                 ref[2], ref[3]))
+            in_window = (c_ref["stamp"] >= start) & (c_ref["stamp"] < start + window_ns)
+            found[start] = (match[0], _window_edges(c_ref, in_window, ref[2], ref[3]))
     # the reference state: the median of the latest three windows' edges (one odd window cannot set it)
-    latest = [found[ws][1] for ws in order if ws in found][:3]
-    seed = [tuple(_median_or_none([e[i] for e in latest]) for i in (0, 1))]
+    latest = [found[start][1] for start in order if start in found][:3]
+    seed: list[tuple[float | None, float | None]] = [
+        (_median_or_none([e[0] for e in latest]), _median_or_none([e[1] for e in latest]))]
     accepted: list[tuple[float | None, float | None]] = []
     same = []
     misses = 0
-    for ws in order:
-        match_edges = found.get(ws)
+    for start in order:
+        match_edges = found.get(start)
         edges = match_edges[1] if match_edges else (None, None)
         if match_edges and _consistent(edges, accepted or seed):
             accepted.append(edges)
@@ -553,9 +554,10 @@ def _consistent(edges: tuple[float | None, float | None], accepted: list[tuple[f
     if widths and edges[0] is not None and edges[1] is not None:
         return abs((edges[1] - edges[0]) - float(np.median(widths))) <= 6.0
     for i in (0, 1):
-        vals = [e[i] for e in accepted if e[i] is not None]
-        if vals and edges[i] is not None:
-            return abs(edges[i] - float(np.median(vals))) <= 8.0
+        vals = [v for v in (e[i] for e in accepted) if v is not None]
+        edge = edges[i]
+        if vals and edge is not None:
+            return abs(edge - float(np.median(vals))) <= 8.0
     return False
 
 
@@ -571,7 +573,7 @@ def _window_edges(c: dict[str, np.ndarray], m: np.ndarray, lo: float, hi: float
     return out[0], out[1]
 
 
-def _lintel(cross: dict[str, np.ndarray], lo: float, hi: float):  # type: ignore[no-untyped-def]
+def _lintel(cross: dict[str, np.ndarray], lo: float, hi: float):
     """The opening's top edge (world z) from rays crossing the wall plane inside the opening."""
     inside = (cross["s"] > lo + 60.0) & (cross["s"] < hi - 60.0) & (cross["r"] > -3.0 * cross["sigma"])
     inside &= cross["z"] > 1500.0

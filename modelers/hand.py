@@ -56,7 +56,7 @@ def skin_mask(rgb: np.ndarray, encoding: str = "rgb8") -> np.ndarray:
 def hand_points(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: float = 0.35
                 ) -> tuple[np.ndarray, np.ndarray, bool] | None:
     """(distal end px, centroid px, arm seen) of the largest plausible skin region, or None."""
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    n, labels, stats, _centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return None
     area = stats[1:, cv2.CC_STAT_AREA]

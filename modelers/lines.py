@@ -337,7 +337,7 @@ def dominant_axis_angle(angles_rad: np.ndarray, weights: np.ndarray, period_rad:
     bins = 180
     hist, edges = np.histogram(folded, bins=bins, range=(-np.pi, np.pi), weights=w)
     # circular smoothing over ±window
-    half = max(1, int(round(window_rad * k / (2 * np.pi / bins))))
+    half = max(1, round(window_rad * k / (2 * np.pi / bins)))
     kernel = np.ones(2 * half + 1)
     smooth = np.convolve(np.concatenate([hist[-half:], hist, hist[:half]]), kernel, mode="valid")
     peak = 0.5 * (edges[int(np.argmax(smooth))] + edges[int(np.argmax(smooth)) + 1])

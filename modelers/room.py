@@ -248,7 +248,7 @@ def choose_walls(segments: list[WallSegment], yaw: float, min_coverage_mm: float
         cands.sort()
         out: list[_Group] = []
         current: list[tuple[float, float, float, float]] = []
-        for c in cands + [(math.inf, 0.0, 0.0, 0.0)]:
+        for c in [*cands, (math.inf, 0.0, 0.0, 0.0)]:
             if current and c[0] - current[-1][0] > GROUP_GAP_MM:
                 weights = np.array([x[3] for x in current])
                 out.append(_Group(float(np.average([x[0] for x in current], weights=weights)),
@@ -299,7 +299,7 @@ def refine_rectangle(rays: ScanRays, yaw: float, walls: dict[str, float], iterat
         o = org_w @ rot.T
         per_wall: dict[str, dict[str, np.ndarray]] = {}
         slopes: list[tuple[float, float]] = []
-        for k, name in enumerate(WALL_NAMES):
+        for _k, name in enumerate(WALL_NAMES):
             axis = 0 if name[0] == "x" else 1
             other = 1 - axis
             sign = 1.0 if name[1] == "1" else -1.0
@@ -365,16 +365,16 @@ def refine_rectangle(rays: ScanRays, yaw: float, walls: dict[str, float], iterat
             v = w1["var"][both] + w0["var"][both]
             med = np.median(d)
             mad = 1.4826 * np.median(np.abs(d - med))
-            keep = np.abs(d - med) <= max(3.0 * mad, 3.0 * float(np.sqrt(np.median(v))), 5.0)
+            keep = np.abs(d - med) <= max(3.0 * mad, 3.0 * math.sqrt(float(np.median(v))), 5.0)
             wts = 1.0 / (v[keep] + mad**2 / 4 + 1.0)
             val = float(np.average(d[keep], weights=wts))
-            spread = float(np.std(d[keep])) / math.sqrt(max(np.count_nonzero(keep) - 1, 1))
+            spread = float(np.std(d[keep])) / math.sqrt(max(int(np.count_nonzero(keep)) - 1, 1))
             size.append(val)
             std.append(spread)
             method.append(f"simultaneous ({int(np.count_nonzero(keep))} scans)")
         else:
             size.append(offsets[a1] - offsets[a0])
-            sd = [float(np.std(w["m"][w["good"]])) / math.sqrt(max(np.count_nonzero(w["good"]), 1))
+            sd = [float(np.std(w["m"][w["good"]])) / math.sqrt(max(int(np.count_nonzero(w["good"])), 1))
                   for w in (w0, w1)]
             std.append(float(math.hypot(*sd)))
             method.append("registered by pose")

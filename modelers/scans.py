@@ -186,7 +186,7 @@ def scans_to_rays(scans: Sequence[LaserScan], poses: PoseSource) -> ScanRays:
         raise ValueError("no scans")
     frame = scans[0].frame_id
     starts = np.array([s.stamp_ns for s in scans], dtype=np.int64)
-    durations = np.array([int(round(s.time_increment_s * 1e9 * max(len(s.ranges_mm) - 1, 0)))
+    durations = np.array([round(s.time_increment_s * 1e9 * max(len(s.ranges_mm) - 1, 0))
                           for s in scans], dtype=np.int64)
     rot, trans, ok, source = poses.laser_poses(frame, np.concatenate([starts, starts + durations]))
     keep = ok[:len(scans)] & ok[len(scans):]

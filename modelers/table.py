@@ -70,7 +70,7 @@ class TableModeler(Modeler):
             return [self.cannot_model("no laser scans in the table session (no LaserScan messages)", stamp)]
         poses = PoseSource(self.context.transforms, self.inputs.imu)
         try:
-            horizontal, tilted, _ = classify_scans(self.inputs.scans, poses, horizontal_within_deg=12.0)
+            _horizontal, tilted, _ = classify_scans(self.inputs.scans, poses, horizontal_within_deg=12.0)
         except PoseUnavailable as exc:
             return [self.cannot_model(f"the scans cannot be placed in the world: {exc}", stamp)]
         if len(tilted) < 3:
@@ -251,8 +251,8 @@ def _largest_cluster(points: np.ndarray, cell_mm: float = 60.0) -> np.ndarray:
     shape = idx.max(axis=0) + 1
     grid = np.zeros((int(shape[1]), int(shape[0])), np.uint8)
     grid[idx[:, 1], idx[:, 0]] = 255
-    grid = cv2.morphologyEx(grid, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(grid, connectivity=8)
+    closed = cv2.morphologyEx(grid, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
     if n <= 2:
         return points
     best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))

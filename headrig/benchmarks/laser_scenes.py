@@ -475,7 +475,7 @@ class SyntheticRig:
         self.mixed_pixels = mixed_pixels
         self.hand = hand
         self.door_angle = door_angle
-        r0, p0 = trajectory.pose(np.array([0.0]))
+        _r0, p0 = trajectory.pose(np.array([0.0]))
         self.start_floor = np.array([p0[0, 0], p0[0, 1]])
         yaw = math.radians(room_yaw_deg)
         c, s = math.cos(yaw), math.sin(yaw)
@@ -557,7 +557,7 @@ class SyntheticRig:
         codes = np.zeros(len(out), np.uint16)
         codes[np.isinf(out) & (out > 0)] = 0
         codes[np.isnan(out)] = 7
-        stamp = T0_NS + int(round(t_start * 1e9))
+        stamp = T0_NS + round(t_start * 1e9)
         return LaserScan(stamp, frame, float(angles[0]), 2 * math.pi / URG_STEPS_PER_REV, out,
                          URG_RANGE_MM[0], URG_RANGE_MM[1], URG_STEP_S, 0.1, seq=seq,
                          device_time_ms=int(t_start * 1000) % (1 << 24))
@@ -590,7 +590,7 @@ class SyntheticRig:
             img = base * (0.45 + 0.55 * shade)[:, None] * texture[:, None]
             img += self.rng.normal(0, 2.0, img.shape)
             images.append(np.clip(img, 0, 255).astype(np.uint8).reshape(h, w, 3))
-        stamp = T0_NS + int(round(t * 1e9))
+        stamp = T0_NS + round(t * 1e9)
         return StereoFramePair(stamp, images[0], images[1], "rgb8", seq=seq)
 
     def camera_infos(self, size: tuple[int, int] = QVGA) -> list[CameraInfo]:
@@ -615,7 +615,7 @@ class SyntheticRig:
         r_true, p_true = self.true_world_pose(pt)
         r_imu_e, _ = _extrinsic("imu", False)
         for i, t in enumerate(pt):
-            stamp = T0_NS + int(round(t * 1e9))
+            stamp = T0_NS + round(t * 1e9)
             q = Rotation.from_matrix(r_est[i]).as_quat()
             qt = tuple(float(x) for x in q)
             if include_tf:

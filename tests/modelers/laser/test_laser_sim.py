@@ -19,7 +19,7 @@ import pytest
 
 pytest.importorskip("headrig.sim.simulation", reason="the rig simulator (headrig.sim) is not installed")
 
-from headrig.benchmarks.modelers import compare, load_named_scene, run_case  # noqa: E402
+from headrig.benchmarks.modelers import compare, load_named_scene, run_case
 
 ROOT = Path(__file__).resolve().parents[3]
 
