@@ -92,19 +92,48 @@ class DoorModeler(Modeler):
         self.stereo_frames = 0
         self._no_hand_reason = ""
         self.camera_info: dict[str, CameraInfo] = {}
+        self._rect: Any = None
 
     def feed(self, topic: str, message: Any, log_time_ns: int) -> None:
         if self.inputs.feed(message):
             return
         if isinstance(message, StereoFramePair):
             self.stereo_frames += 1
-            seen = sight_hand(message)
+            rectifier = self._rectifier(message)
+            if rectifier is None:
+                return
+            left, right = rectifier.rectify(message.left, message.right)
+            seen = sight_hand(left, right, message.encoding, rectifier, message.stamp_ns, message.left_frame_id)
             if isinstance(seen, str):
                 self._no_hand_reason = seen
             else:
                 self.hands.append(seen)
         elif isinstance(message, CameraInfo):
             self.camera_info[message.frame_id] = message
+
+    def _rectifier(self, pair: StereoFramePair) -> Any:
+        """The pair's rectification, made once from its cameras' CameraInfo (None until they are known)."""
+        if self._rect is not None:
+            return self._rect
+        left = self.camera_info.get(pair.left_frame_id)
+        right = self.camera_info.get(pair.right_frame_id)
+        if left is None or right is None:
+            self._no_hand_reason = (f"no camera_info for {pair.left_frame_id!r}/{pair.right_frame_id!r}: "
+                                    "the hand cannot be triangulated")
+            return None
+        from headrig.errors import ModelError
+        from headrig.modelers.edges import rectification_for
+
+        try:
+            right_from_left = self.context.transforms.lookup(pair.right_frame_id, pair.left_frame_id, pair.stamp_ns)
+        except LookupError:
+            right_from_left = None
+        try:
+            self._rect = rectification_for(left, right, right_from_left).rectifier
+        except ModelError as exc:
+            self._no_hand_reason = str(exc)
+            return None
+        return self._rect
 
     # ------------------------------------------------------------------ model
 
@@ -272,7 +301,7 @@ class DoorModeler(Modeler):
             return None
         lo_w, hi_w = wall.world_point(edge_lo), wall.world_point(edge_hi)
         inward = -wall.sign * (wall.rot @ np.eye(2)[wall.axis])
-        found = knob_from_hand(self.hands, self.camera_info, self.context.transforms, lo_w, hi_w, inward,
+        found = knob_from_hand(self.hands, self.context.transforms, lo_w, hi_w, inward,
                                hinge, floor_z)
         if isinstance(found, str):
             self._knob_reason = found

@@ -12,11 +12,15 @@ Here the grasp is located on the arm's axis instead:
    from below (the wearer's body is below the camera); the **distal end** is the region's extreme point
    along the axis away from it (the knuckles). A compact region inside the image is a hand alone; its
    centroid is the grasp.
-3. **Stereo**: the distal end and the region's centroid are triangulated from the left and right images
-   (``cv2.undistortPoints`` + ``cv2.triangulatePoints`` with the rig's camera extrinsics); the 3-D arm
-   direction is centroid → distal end. The grasp centre (the knob) lies half a fist length behind the
-   knuckles along that direction: ``FIST_HALF_LENGTH_MM`` = 45 mm, half the breadth of an adult hand
-   (anthropometric tables: 80-95 mm), a physical size rather than a fitted offset.
+3. **Stereo**: both images are rectified (``fusion.stereo.StereoRectifier``, from the two ``CameraInfo``),
+   so a point's match lies on the same row. The region's outline is matched row by row: on the rows of
+   the distal band (the last ``band`` pixels along the axis) the silhouette's edges on the distal side (both
+   edges when the arm runs up or down the image) give the disparity of the distal end (median over the
+   rows; an extreme point alone matches badly: its column is ill-defined on a flat fingertip edge); a band
+   two to three bands back gives a point on the forearm. Both are triangulated; the 3-D arm direction is
+   forearm → distal end, and the grasp centre (the knob) lies half a fist behind the distal end along it:
+   ``FIST_HALF_LENGTH_MM`` = 45 mm, half the breadth of an adult hand (anthropometric tables: 80-95 mm), a
+   physical size rather than a fitted offset.
 4. **Grasp frames**: while the hand holds the knob, the knob is on a circle about the hinge of radius
    about the door's width, at a constant height. Frames whose hand position is where this door's knob can
    be (0.72..1.05 door widths from the hinge axis) are the grasp; the knob height is their median height
@@ -25,7 +29,7 @@ Here the grasp is located on the arm's axis instead:
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,7 +37,6 @@ import cv2
 import numpy as np
 
 from headrig.fusion.transforms import TransformBuffer
-from headrig.messages import CameraInfo, StereoFramePair
 
 FIST_HALF_LENGTH_MM = 45.0
 SKIN_CR = (146, 175)
@@ -53,9 +56,8 @@ def skin_mask(rgb: np.ndarray, encoding: str = "rgb8") -> np.ndarray:
     return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
 
 
-def hand_points(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: float = 0.35
-                ) -> tuple[np.ndarray, np.ndarray, bool] | None:
-    """(distal end px, centroid px, arm seen) of the largest plausible skin region, or None."""
+def _largest_region(mask: np.ndarray, min_area_frac: float, max_area_frac: float) -> np.ndarray | None:
+    """Boolean mask of the largest connected region of a plausible size, or None."""
     n, labels, stats, _centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return None
@@ -64,100 +66,141 @@ def hand_points(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: f
     ok = (area >= min_area_frac * total) & (area <= max_area_frac * total)
     if not ok.any():
         return None
-    best = 1 + int(np.argmax(np.where(ok, area, -1)))
-    ys, xs = np.nonzero(labels == best)
+    return labels == 1 + int(np.argmax(np.where(ok, area, -1)))
+
+
+def hand_points(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: float = 0.35
+                ) -> tuple[np.ndarray, np.ndarray, bool] | None:
+    """(distal end px, centroid px, arm seen) of the largest plausible skin region, or None."""
+    found = _hand_region(mask, min_area_frac, max_area_frac)
+    if found is None:
+        return None
+    pts, centroid, axis, arm = found
+    if not arm:
+        return centroid, centroid, False
+    proj = (pts - centroid) @ axis
+    return pts[proj >= proj.max() - 2.0].mean(axis=0), centroid, True
+
+
+def _hand_region(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: float = 0.35
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None:
+    """(region pixels N×2 as x, y; centroid; unit axis pointing to the distal end; arm seen)."""
+    region = _largest_region(mask, min_area_frac, max_area_frac)
+    if region is None:
+        return None
+    ys, xs = np.nonzero(region)
     pts = np.column_stack([xs, ys]).astype(float)
     centroid = pts.mean(axis=0)
     h, w = mask.shape
     border = (xs <= 1) | (ys <= 1) | (xs >= w - 2) | (ys >= h - 2)
-    cov = np.cov((pts - centroid).T)
-    evals, evecs = np.linalg.eigh(cov)
+    evals, evecs = np.linalg.eigh(np.cov((pts - centroid).T))
     axis = evecs[:, 1]
     elongated = evals[1] > ELONGATED * max(evals[0], 1e-9)
     if not border.any() and not elongated:
-        return centroid, centroid, False               # a hand alone: no arm to bias the centroid
-    if border.any():
-        entry = pts[border].mean(axis=0)               # the arm enters the view there
-    else:
-        entry = centroid + np.array([0.0, 1.0])        # from the wearer's body, below the camera
+        return pts, centroid, axis, False              # a hand alone: no arm to bias the centroid
+    # the arm enters the view at the border it touches, else from the wearer's body below the camera
+    entry = pts[border].mean(axis=0) if border.any() else centroid + np.array([0.0, 1.0])
     if (entry - centroid) @ axis > 0:
-        axis = -axis                                    # point away from where the arm comes from
-    proj = (pts - centroid) @ axis
-    tip = pts[proj >= proj.max() - 2.0].mean(axis=0)
-    return tip, centroid, True
+        axis = -axis
+    return pts, centroid, axis, True
 
 
-def _camera(info: CameraInfo) -> tuple[np.ndarray, np.ndarray]:
-    return np.array(info.k, float).reshape(3, 3), np.array(info.d, float)
+def _row_spans(region: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leftmost and rightmost region column on each of ``rows`` (NaN where the row has none)."""
+    sub = region[rows]
+    has = sub.any(axis=1)
+    first = np.where(has, np.argmax(sub, axis=1), -1).astype(float)
+    last = np.where(has, sub.shape[1] - 1 - np.argmax(sub[:, ::-1], axis=1), -1).astype(float)
+    first[~has] = np.nan
+    last[~has] = np.nan
+    return first, last
 
 
-def _normalise(px: np.ndarray, k: np.ndarray, d: np.ndarray) -> np.ndarray:
-    return cv2.undistortPoints(px.reshape(-1, 1, 2).astype(np.float64), k, d).reshape(-1, 2)
+def _band_disparity(pts: np.ndarray, proj: np.ndarray, lo: float, hi: float, axis: np.ndarray,
+                    right: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """(centroid px, disparity) of the left region's pixels with ``lo <= proj < hi``, matched row by row."""
+    sel = pts[(proj >= lo) & (proj < hi)]
+    if len(sel) < 6:
+        return None
+    rows = np.unique(sel[:, 1].astype(int))
+    ys = sel[:, 1].astype(int)
+    left_first = np.array([sel[ys == r, 0].min() for r in rows])
+    left_last = np.array([sel[ys == r, 0].max() for r in rows])
+    right_first, right_last = _row_spans(right, rows)
+    cands = []
+    if axis[0] > -0.35:          # the distal side is to the right (or the arm runs up/down the image)
+        cands.append(left_last - right_last)
+    if axis[0] < 0.35:
+        cands.append(left_first - right_first)
+    d = np.concatenate(cands)
+    d = d[np.isfinite(d) & (d > 0)]
+    if len(d) < 3:
+        return None
+    return sel.mean(axis=0), float(np.median(d))
 
 
 @dataclass(frozen=True, slots=True)
 class HandSighting:
-    """The hand in one stereo pair: (distal end, centroid) pixels in each image and whether an arm was seen."""
+    """The hand in one stereo pair: the grasp point (mm, in the left camera's frame ``frame_id``)."""
 
     stamp_ns: int
-    left_px: tuple[np.ndarray, np.ndarray]
-    right_px: tuple[np.ndarray, np.ndarray]
+    frame_id: str
+    grasp_mm: np.ndarray
     arm_seen: bool
-    left_frame_id: str
-    right_frame_id: str
-    encoding: str
 
 
-def sight_hand(pair: StereoFramePair) -> HandSighting | str:
-    """Find the hand in both images of a pair (done as frames arrive: ~2 ms at 320x240), or say why not."""
-    if pair.encoding not in ("rgb8", "bgr8"):
-        return f"stereo images are {pair.encoding!r}: finding the hand needs colour"
-    hl = hand_points(skin_mask(pair.left, pair.encoding))
-    hr = hand_points(skin_mask(pair.right, pair.encoding))
-    if hl is None or hr is None or hl[2] != hr[2]:
+def sight_hand(left_rect: np.ndarray, right_rect: np.ndarray, encoding: str, rectifier: Any,
+               stamp_ns: int, frame_id: str) -> HandSighting | str:
+    """The grasp point in one rectified pair (done as frames arrive: a few ms at 320x240), or why not.
+
+    ``rectifier`` is a :class:`~headrig.fusion.stereo.StereoRectifier` (its ``geometry`` and
+    ``rect_to_left``).
+    """
+    from headrig.fusion.stereo import triangulate
+
+    if encoding not in ("rgb8", "bgr8"):
+        return f"stereo images are {encoding!r}: finding the hand needs colour"
+    found = _hand_region(skin_mask(left_rect, encoding))
+    right = _largest_region(skin_mask(right_rect, encoding), 0.002, 0.35)
+    if found is None or right is None:
         return "no hand"
-    return HandSighting(pair.stamp_ns, (hl[0], hl[1]), (hr[0], hr[1]), hl[2], pair.left_frame_id,
-                        pair.right_frame_id, pair.encoding)
+    pts, centroid, axis, arm = found
+    proj = (pts - centroid) @ axis
+    top = float(proj.max())
+    band = max(6.0, 0.05 * left_rect.shape[1])
+    geometry = rectifier.geometry
+    if not arm:
+        whole = _band_disparity(pts, proj, -np.inf, np.inf, np.array([0.0, 1.0]), right)
+        if whole is None:
+            return "the hand does not match between the images"
+        p = triangulate(whole[0], np.array([whole[1]]), geometry).points_m
+        grasp = rectifier.rect_to_left(p)[0] * 1000.0
+        return HandSighting(stamp_ns, frame_id, grasp, False)
+    tip = _band_disparity(pts, proj, top - band, np.inf, axis, right)
+    fore = _band_disparity(pts, proj, top - 3 * band, top - 2 * band, axis, right)
+    if tip is None or fore is None:
+        return "the hand does not match between the images"
+    tip_px = pts[proj >= top - 2.0].mean(axis=0)
+    p = triangulate(np.vstack([tip_px, fore[0]]), np.array([tip[1], fore[1]]), geometry).points_m
+    if not np.all(np.isfinite(p)):
+        return "the hand does not match between the images"
+    tip_mm, fore_mm = rectifier.rect_to_left(p) * 1000.0
+    arm_dir = tip_mm - fore_mm
+    norm = float(np.linalg.norm(arm_dir))
+    if norm < 10.0:
+        return "the arm's direction is undefined"
+    return HandSighting(stamp_ns, frame_id, tip_mm - FIST_HALF_LENGTH_MM * arm_dir / norm, True)
 
 
-def knob_from_hand(sightings: Sequence[HandSighting], infos: Mapping[str, CameraInfo],
-                   transforms: TransformBuffer, edge_lo_xy: np.ndarray, edge_hi_xy: np.ndarray,
-                   inward_xy: np.ndarray, hinge: str | None, floor_z_mm: float) -> dict[str, Any] | str:
+def knob_from_hand(sightings: Sequence[HandSighting], transforms: TransformBuffer, edge_lo_xy: np.ndarray,
+                   edge_hi_xy: np.ndarray, inward_xy: np.ndarray, hinge: str | None,
+                   floor_z_mm: float) -> dict[str, Any] | str:
     """The knob (grasp) from the hand's sightings, or a sentence saying why not."""
-    if not sightings:
-        return "no hand found in the stereo images (skin-coloured region seen by both cameras)"
-    left_id, right_id = sightings[0].left_frame_id, sightings[0].right_frame_id
-    if left_id not in infos or right_id not in infos:
-        return f"no camera_info for {left_id!r}/{right_id!r}: the hand cannot be triangulated"
-    k_l, d_l = _camera(infos[left_id])
-    k_r, d_r = _camera(infos[right_id])
-    try:
-        t_rl = transforms.lookup(right_id, left_id, sightings[0].stamp_ns)   # left camera -> right camera
-        r_rl, t_rl_m = t_rl.rotation, t_rl.translation * 1000.0
-    except LookupError:
-        p = infos[right_id].p
-        if not p or p[0] == 0:
-            return "no stereo extrinsics (tf camera_left -> camera_right, or a rectified P)"
-        r_rl, t_rl_m = np.eye(3), np.array([p[3] / p[0] * 1000.0, 0.0, 0.0])
-    proj_l = np.hstack([np.eye(3), np.zeros((3, 1))])
-    proj_r = np.hstack([r_rl, t_rl_m.reshape(3, 1)])
-    found: list[tuple[int, np.ndarray, bool]] = []
-    for seen in sightings:
-        pts_l = _normalise(np.array(seen.left_px), k_l, d_l)
-        pts_r = _normalise(np.array(seen.right_px), k_r, d_r)
-        x = cv2.triangulatePoints(proj_l, proj_r, pts_l.T, pts_r.T)
-        xyz = (x[:3] / x[3]).T                              # mm in the left camera frame
-        if not np.all(np.isfinite(xyz)) or not (150.0 < xyz[0, 2] < 1600.0):
-            continue
-        if seen.arm_seen:
-            arm = xyz[0] - xyz[1]
-            norm = float(np.linalg.norm(arm))
-            grasp = xyz[0] - FIST_HALF_LENGTH_MM * arm / norm if norm > 20.0 else xyz[1]
-        else:
-            grasp = xyz[1]
-        found.append((seen.stamp_ns, grasp, seen.arm_seen))
+    found = [(s.stamp_ns, s.grasp_mm, s.arm_seen) for s in sightings
+             if np.all(np.isfinite(s.grasp_mm)) and 150.0 < s.grasp_mm[2] < 1600.0]
     if not found:
-        return "the hand seen in the stereo images could not be triangulated"
+        return "no hand found in the stereo images (skin-coloured region seen by both cameras)"
+    left_id = sightings[0].frame_id
     stamps = np.array([f[0] for f in found], dtype=np.int64)
     rot, trans, ok = transforms.lookup_many("world", left_id, stamps)
     world = np.einsum("nij,nj->ni", rot, np.array([f[1] for f in found])) + trans * 1000.0
