@@ -39,6 +39,9 @@ import numpy as np
 from headrig.fusion.transforms import TransformBuffer
 
 FIST_HALF_LENGTH_MM = 45.0
+#: where a hand can be, from the cameras (a forearm's length plus a hand)
+MIN_REACH_MM = 200.0
+MAX_REACH_MM = 1000.0
 SKIN_CR = (146, 175)
 SKIN_CB = (80, 128)
 SKIN_Y_MIN = 50
@@ -56,17 +59,23 @@ def skin_mask(rgb: np.ndarray, encoding: str = "rgb8") -> np.ndarray:
     return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
 
 
-def _largest_region(mask: np.ndarray, min_area_frac: float, max_area_frac: float) -> np.ndarray | None:
-    """Boolean mask of the largest connected region of a plausible size, or None."""
+def _regions(mask: np.ndarray, min_area_frac: float, max_area_frac: float, limit: int = 3
+             ) -> list[np.ndarray]:
+    """Boolean masks of the (up to ``limit``) largest connected regions of a plausible size."""
     n, labels, stats, _centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
-        return None
+        return []
     area = stats[1:, cv2.CC_STAT_AREA]
     total = mask.shape[0] * mask.shape[1]
-    ok = (area >= min_area_frac * total) & (area <= max_area_frac * total)
-    if not ok.any():
-        return None
-    return labels == 1 + int(np.argmax(np.where(ok, area, -1)))
+    ok = np.flatnonzero((area >= min_area_frac * total) & (area <= max_area_frac * total))
+    ok = ok[np.argsort(-area[ok])][:limit]
+    return [labels == 1 + int(i) for i in ok]
+
+
+def _largest_region(mask: np.ndarray, min_area_frac: float, max_area_frac: float) -> np.ndarray | None:
+    """Boolean mask of the largest connected region of a plausible size, or None."""
+    found = _regions(mask, min_area_frac, max_area_frac, 1)
+    return found[0] if found else None
 
 
 def hand_points(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: float = 0.35
@@ -86,12 +95,14 @@ def _hand_region(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: 
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None:
     """(region pixels N×2 as x, y; centroid; unit axis pointing to the distal end; arm seen)."""
     region = _largest_region(mask, min_area_frac, max_area_frac)
-    if region is None:
-        return None
+    return None if region is None else _describe(region)
+
+
+def _describe(region: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     ys, xs = np.nonzero(region)
     pts = np.column_stack([xs, ys]).astype(float)
     centroid = pts.mean(axis=0)
-    h, w = mask.shape
+    h, w = region.shape
     border = (xs <= 1) | (ys <= 1) | (xs >= w - 2) | (ys >= h - 2)
     evals, evecs = np.linalg.eigh(np.cov((pts - centroid).T))
     axis = evecs[:, 1]
@@ -103,6 +114,27 @@ def _hand_region(mask: np.ndarray, min_area_frac: float = 0.002, max_area_frac: 
     if (entry - centroid) @ axis > 0:
         axis = -axis
     return pts, centroid, axis, True
+
+
+def _partner(region: np.ndarray, candidates: list[np.ndarray], max_disparity: float) -> np.ndarray | None:
+    """The right-image region that is the left one seen from the right: rows overlap, shifted left by
+    0..max_disparity, area alike."""
+    rows_l = np.flatnonzero(region.any(axis=1))
+    cols_l = np.flatnonzero(region.any(axis=0))
+    area_l = float(np.count_nonzero(region))
+    best, best_score = None, 0.0
+    for cand in candidates:
+        rows_r = np.flatnonzero(cand.any(axis=1))
+        cols_r = np.flatnonzero(cand.any(axis=0))
+        overlap = min(rows_l[-1], rows_r[-1]) - max(rows_l[0], rows_r[0])
+        shift = 0.5 * (cols_l[0] + cols_l[-1] - cols_r[0] - cols_r[-1])
+        if overlap <= 0 or not -2.0 <= shift <= max_disparity:
+            continue
+        area_r = float(np.count_nonzero(cand))
+        score = overlap / max(len(rows_l), len(rows_r)) * min(area_l, area_r) / max(area_l, area_r)
+        if score > best_score:
+            best, best_score = cand, score
+    return best if best_score > 0.3 else None
 
 
 def _row_spans(region: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,19 +188,60 @@ def sight_hand(left_rect: np.ndarray, right_rect: np.ndarray, encoding: str, rec
     ``rectifier`` is a :class:`~headrig.fusion.stereo.StereoRectifier` (its ``geometry`` and
     ``rect_to_left``).
     """
-    from headrig.fusion.stereo import triangulate
-
     if encoding not in ("rgb8", "bgr8"):
         return f"stereo images are {encoding!r}: finding the hand needs colour"
-    found = _hand_region(skin_mask(left_rect, encoding))
-    right = _largest_region(skin_mask(right_rect, encoding), 0.002, 0.35)
-    if found is None or right is None:
+    geometry = rectifier.geometry
+    # the hand is within arm's reach: the largest skin regions are tried in turn (a wooden floor or a
+    # face in view can be bigger)
+    max_disparity = float(geometry.disparity_from_depth(MIN_REACH_MM / 1000.0))
+    skin_l, skin_r = skin_mask(left_rect, encoding), skin_mask(right_rect, encoding)
+    if not skin_l.any() or not skin_r.any():
         return "no hand"
-    pts, centroid, axis, arm = found
+    # skin-coloured surfaces out of reach (a wooden floor or door the arm crosses in the image) are cut
+    # away where dense stereo sees them beyond reach; the skin's own smooth shading mostly has no
+    # disparity and stays
+    from headrig.modelers.edges import disparity_sgbm, to_gray
+
+    disp = disparity_sgbm(to_gray(left_rect, encoding), to_gray(right_rect, encoding), max_disparity)
+    far = np.isfinite(disp) & (disp < float(geometry.disparity_from_depth(MAX_REACH_MM / 1000.0)))
+    # the matcher's window smears the background's disparity a few pixels onto the hand's outline
+    far = cv2.erode(far.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    if far.any():
+        skin_l[far] = 0
+        ys, xs = np.nonzero(far)
+        xr = np.round(xs - disp[ys, xs]).astype(int)
+        inside = (xr >= 0) & (xr < skin_r.shape[1])
+        skin_r[ys[inside], xr[inside]] = 0
+        opened = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+        skin_l = cv2.morphologyEx(skin_l, cv2.MORPH_OPEN, opened)
+        skin_r = cv2.morphologyEx(skin_r, cv2.MORPH_OPEN, opened)
+    rights = _regions(skin_r, 0.002, 0.35)
+    lefts = _regions(skin_l, 0.002, 0.35)
+    if not lefts or not rights:
+        return "no hand"
+    reason = "no skin-coloured region within arm's reach"
+    for region in lefts:
+        right = _partner(region, rights, max_disparity)
+        if right is None:
+            reason = "the hand does not match between the images"
+            continue
+        seen = _sight(region, right, left_rect.shape[1], rectifier, stamp_ns, frame_id)
+        if isinstance(seen, str):
+            reason = seen
+        elif MIN_REACH_MM <= seen.grasp_mm[2] <= MAX_REACH_MM:
+            return seen
+    return reason
+
+
+def _sight(region: np.ndarray, right: np.ndarray, width_px: int, rectifier: Any, stamp_ns: int,
+           frame_id: str) -> HandSighting | str:
+    from headrig.fusion.stereo import triangulate
+
+    geometry = rectifier.geometry
+    pts, centroid, axis, arm = _describe(region)
     proj = (pts - centroid) @ axis
     top = float(proj.max())
-    band = max(6.0, 0.05 * left_rect.shape[1])
-    geometry = rectifier.geometry
+    band = max(6.0, 0.05 * width_px)
     if not arm:
         whole = _band_disparity(pts, proj, -np.inf, np.inf, np.array([0.0, 1.0]), right)
         if whole is None:
@@ -197,7 +270,7 @@ def knob_from_hand(sightings: Sequence[HandSighting], transforms: TransformBuffe
                    floor_z_mm: float) -> dict[str, Any] | str:
     """The knob (grasp) from the hand's sightings, or a sentence saying why not."""
     found = [(s.stamp_ns, s.grasp_mm, s.arm_seen) for s in sightings
-             if np.all(np.isfinite(s.grasp_mm)) and 150.0 < s.grasp_mm[2] < 1600.0]
+             if np.all(np.isfinite(s.grasp_mm))]
     if not found:
         return "no hand found in the stereo images (skin-coloured region seen by both cameras)"
     left_id = sightings[0].frame_id
