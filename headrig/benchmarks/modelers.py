@@ -135,6 +135,33 @@ def run_case(scene: Any, mode: str, seed: int, cameras: bool = False,
     return session.outputs, models_for(sim.ground_truth(), mode)
 
 
+def run_session(scene: Any, modes: list[str], seed: int) -> tuple[list[Any], dict[str, list[dict[str, Any]]]]:
+    """Several modes one after another in one modeling session (e.g. room then door, so the door reports
+    its wall and offset from the room model): each mode is its own simulated session, recorded on after
+    the previous one (a later ``t0_ns``), all from the scene's start point (the same world frame).
+
+    Returns (the session's TimedOutputs in order, ground-truth models per mode).
+    """
+    from headrig.modeling import ModelingSession
+    from headrig.pipeline import Pipeline
+    from headrig.sim.groundtruth import models_for
+    from headrig.sim.gt_poses import GroundTruthPoses
+    from headrig.sim.simulation import DEFAULT_T0_NS, Simulation
+
+    session = ModelingSession()
+    pipeline = Pipeline([GroundTruthPoses(), session], lambda env: None)
+    truths: dict[str, list[dict[str, Any]]] = {}
+    t0 = DEFAULT_T0_NS
+    for mode in modes:
+        sim = Simulation(scene, mode=mode, seed=seed, target=0, t0_ns=t0)
+        for env in sim_envelopes(sim, cameras=False):
+            pipeline.push(env)
+        truths[mode] = models_for(sim.ground_truth(), mode)
+        t0 = sim.t_end_ns + 10**9
+    pipeline.close()
+    return session.outputs, truths
+
+
 def _pct(measured: float, truth: float) -> float:
     return 100.0 * (measured - truth) / truth
 

@@ -19,7 +19,7 @@ import pytest
 
 pytest.importorskip("headrig.sim.simulation", reason="the rig simulator (headrig.sim) is not installed")
 
-from headrig.benchmarks.modelers import compare, load_named_scene, run_case
+from headrig.benchmarks.modelers import compare, load_named_scene, run_case, run_session
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -65,6 +65,18 @@ def test_door_size_position_hinge_swing(scene: str, seed: int) -> None:
     assert err["wall_right"] and err["hinge_right"] and err["swing_right"], (r, truth)
     # no cameras in this run: the knob is reported missing, not made up
     assert r["knob_height_mm"] is None and "knob_height_mm" in r["missing"]
+
+
+@pytest.mark.slow
+def test_door_after_room_in_one_session_reports_wall_and_offset() -> None:
+    # generated2's door is far from the side wall at its low end: alone it cannot say its offset
+    outputs, truths = run_session(load_named_scene("generated2"), ["room", "door"], 1)
+    room, door = (t.output.result.to_json_dict() for t in outputs)
+    assert room["ok"] and door["ok"], (room, door)
+    truth = truths["door"][0]
+    assert door["wall"] == truth["wall"] and door["offset_source"] == "room model"
+    assert abs(door["offset_mm"] - truth["offset_mm"]) <= 10.0
+    assert abs(door["width_mm"] - truth["width_mm"]) <= 0.005 * truth["width_mm"]
 
 
 @pytest.mark.slow
