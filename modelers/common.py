@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from headrig.messages import ImuSample, LaserScan, Marker
+from headrig.messages import ImuSample, LaserScan, MagneticField, Marker
 from headrig.modelers.lines import range_sigma_mm, rotation_2d, split_and_merge
 from headrig.modelers.scans import ScanRays, scan_plane_points
 
@@ -18,11 +18,12 @@ WALL_NAMES = ("x0", "x1", "y0", "y1")
 
 
 class ScanCollector:
-    """Keeps what a laser modeler needs from the stream: scans, IMU orientation, last stamp."""
+    """Keeps what a laser modeler needs from the stream: scans, IMU samples and field, last stamp."""
 
     def __init__(self) -> None:
         self.scans: list[LaserScan] = []
         self.imu: list[ImuSample] = []
+        self.mag: list[MagneticField] = []
         self.last_stamp_ns = 0
 
     def feed(self, message: Any) -> bool:
@@ -32,8 +33,11 @@ class ScanCollector:
         if isinstance(message, LaserScan):
             self.scans.append(message)
             return True
-        if isinstance(message, ImuSample) and message.orientation_xyzw is not None:
+        if isinstance(message, ImuSample):
             self.imu.append(message)
+            return True
+        if isinstance(message, MagneticField):
+            self.mag.append(message)
             return True
         return False
 

@@ -141,13 +141,18 @@ class DoorModeler(Modeler):
         stamp = self.inputs.last_stamp_ns
         if not self.inputs.scans:
             return [self.cannot_model("no laser scans in the door session (no LaserScan messages)", stamp)]
-        poses = PoseSource(self.context.transforms, self.inputs.imu)
+        poses = PoseSource(self.context.transforms, self.inputs.imu, self.inputs.mag,
+                           float(self.context.options.get("declination_deg", 0.0)))
         try:
             horizontal, tilted, _ = classify_scans(self.inputs.scans, poses)
         except PoseUnavailable as exc:
             return [self.cannot_model(f"the scans cannot be placed in the world: {exc}", stamp)]
         limit = int(self.context.options.get("max_scans", MAX_SCANS))
         h_rays = rays_for(evenly(horizontal, limit), poses) if len(horizontal) >= 2 else None
+        if h_rays is not None and h_rays.pose_source != "transforms":
+            return [self.cannot_model("the head's world position is unknown (only the IMU's orientation): the "
+                                      "door needs odometry (replay with visual odometry, --vo on, or a "
+                                      "simulated log with --poses-from-ground-truth)", stamp)]
         if h_rays is None:
             return [self.cannot_model(
                 f"{len(horizontal)} horizontal laser scans; the door needs the horizontal laser facing the "

@@ -111,7 +111,8 @@ class RoomModeler(Modeler):
         stamp = self.inputs.last_stamp_ns
         if not self.inputs.scans:
             return [self.cannot_model("no laser scans in the room session (no LaserScan messages)", stamp)]
-        poses = PoseSource(self.context.transforms, self.inputs.imu)
+        poses = PoseSource(self.context.transforms, self.inputs.imu, self.inputs.mag,
+                           float(self.context.options.get("declination_deg", 0.0)))
         try:
             horizontal, tilted, _ = classify_scans(self.inputs.scans, poses)
         except PoseUnavailable as exc:
@@ -170,6 +171,10 @@ class RoomModeler(Modeler):
             "walls": {_rename_wall(k, turned): v for k, v in sorted(r["walls"].items())},
         }
         z_floor, z_top = 0.0, 2500.0
+        if height is not None and rays.pose_source != "transforms":
+            height = None      # the laser's height is unknown without a world position
+            model["notes"] = ["levelled and oriented by the IMU alone (no odometry): no room height; yaw "
+                              "from the magnetic azimuth (option declination_deg for true north)"]
         if height is not None:
             z_floor, z_top = height
             model["height_mm"] = round(z_top - z_floor, 1)

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from headrig.fusion.transforms import TransformBuffer
-from headrig.messages import ImuSample, LaserScan
+from headrig.messages import ImuSample, LaserScan, MagneticField
 from headrig.modelers.lines import range_sigma_mm
 
 WORLD = "world"
@@ -105,9 +105,40 @@ class ScanRays:
 class PoseSource:
     """World poses of laser frames: from the transform buffer, else from IMU orientation samples."""
 
-    def __init__(self, transforms: TransformBuffer, imu_samples: Sequence[ImuSample] = ()) -> None:
+    def __init__(self, transforms: TransformBuffer, imu_samples: Sequence[ImuSample] = (),
+                 mag_samples: Sequence[MagneticField] = (), declination_deg: float = 0.0) -> None:
         self.transforms = transforms
         self._imu = [s for s in imu_samples if s.orientation_xyzw is not None]
+        self._raw_imu = [s for s in imu_samples if s.orientation_xyzw is None]
+        self._mag = list(mag_samples)
+        self._declination_deg = declination_deg
+        self._estimated = False
+
+    def _estimate_orientation(self) -> None:
+        """IMU orientation from its raw samples (``fusion.attitude``: gravity levels, the magnetic azimuth
+        orients), when the device reports none; done once."""
+        if self._estimated or self._imu or len(self._raw_imu) < 50:
+            return
+        self._estimated = True
+        from headrig.fusion.attitude import AttitudeSettings, estimate_attitude
+
+        raw = sorted(self._raw_imu, key=lambda s: s.stamp_ns)
+        stamps = np.array([s.stamp_ns for s in raw], dtype=np.int64)
+        acc = np.array([s.accel_mps2 for s in raw], float)
+        gyr = np.array([s.gyro_radps for s in raw], float)
+        mag = None
+        if len(self._mag) >= 10:
+            mag_sorted = sorted(self._mag, key=lambda m: m.stamp_ns)
+            m_stamps = np.array([m.stamp_ns for m in mag_sorted], dtype=np.int64)
+            m_vals = np.array([m.mag_uT for m in mag_sorted], float)
+            nearest = np.clip(np.searchsorted(m_stamps, stamps), 0, len(m_stamps) - 1)
+            mag = m_vals[nearest]
+        track = estimate_attitude(stamps, acc, gyr, mag, AttitudeSettings(declination_deg=self._declination_deg))
+        frame = raw[0].frame_id
+        self._imu = [ImuSample(int(t), frame, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                               orientation_xyzw=tuple(float(v) for v in q))  # type: ignore[arg-type]
+                     for t, q in zip(track.stamps_ns, track.orientations_xyzw)]
+        self.estimated_from_raw = True
 
     def _static(self, target: str, source: str) -> tuple[np.ndarray, np.ndarray] | None:
         try:
@@ -130,6 +161,7 @@ class PoseSource:
             reason = f"the transforms do not cover the scans' times for {frame_id!r}"
         except LookupError as err:
             reason = str(err)
+        self._estimate_orientation()
         if not self._imu:
             raise PoseUnavailable(
                 f"no world pose for {frame_id!r} ({reason}) and no IMU orientation to level the scans")

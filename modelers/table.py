@@ -68,7 +68,8 @@ class TableModeler(Modeler):
         stamp = self.inputs.last_stamp_ns
         if not self.inputs.scans:
             return [self.cannot_model("no laser scans in the table session (no LaserScan messages)", stamp)]
-        poses = PoseSource(self.context.transforms, self.inputs.imu)
+        poses = PoseSource(self.context.transforms, self.inputs.imu, self.inputs.mag,
+                           float(self.context.options.get("declination_deg", 0.0)))
         try:
             _horizontal, tilted, _ = classify_scans(self.inputs.scans, poses, horizontal_within_deg=12.0)
         except PoseUnavailable as exc:
@@ -81,6 +82,11 @@ class TableModeler(Modeler):
         rays = rays_for(evenly(tilted, limit), poses)
         if rays is None:
             return [self.cannot_model("no pose for the tilted laser's scans", stamp)]
+        if rays.pose_source != "transforms":
+            return [self.cannot_model("the head's world position is unknown (only the IMU's orientation): the "
+                                      "table is registered between base and end frames by odometry (replay with "
+                                      "visual odometry, --vo on, or a simulated log with "
+                                      "--poses-from-ground-truth)", stamp)]
         return [self._model(rays, stamp)]
 
     def _model(self, rays: ScanRays, stamp: int) -> ModelOutput:

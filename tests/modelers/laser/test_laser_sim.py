@@ -125,3 +125,27 @@ def test_replay_exports_and_json_lines(tmp_path: Path) -> None:
         assert Path(f).stat().st_size > 0
     saved = json.loads((tmp_path / "room_00.json").read_text())
     assert saved["size_mm"] == rooms[0]["size_mm"]
+
+
+@pytest.mark.slow
+def test_room_from_the_imu_alone_and_door_needs_odometry() -> None:
+    """No world pose in the log (no odometry): the room is levelled and oriented by the IMU's own attitude
+    (gravity + magnetic azimuth, fusion.attitude) and its size still comes out; the door says it needs
+    odometry instead of guessing."""
+    found = {}
+    for name in ("sample_office_room_lasers_s1.mcap", "sample_office_door_lasers_s2.mcap"):
+        log = ROOT / "recordings" / name
+        if not log.is_file():
+            pytest.skip(f"{log} not found")
+        proc = subprocess.run([sys.executable, "-c", "import sys; from headrig.cli.main import main; sys.exit(main())",
+                               "replay", str(log), "--json", "--vo", "off", "--no-progress"],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        for line in proc.stdout.splitlines():
+            if line.startswith("{"):
+                obj = json.loads(line)
+                found[obj["mode"]] = obj
+    room, door = found["room"], found["door"]
+    assert room["ok"] and room["pose_source"] == "imu_orientation" and "height_mm" not in room
+    assert np.allclose(room["size_mm"], [9750, 5000], rtol=0.003)
+    assert not door["ok"] and door["reason"].startswith("cannot model: ") and "odometry" in door["reason"]
