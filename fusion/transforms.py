@@ -86,6 +86,8 @@ class TransformBuffer:
     def __init__(self, history_ns: int = 120_000_000_000, extrapolation_ns: int = 200_000_000) -> None:
         self._static: dict[str, tuple[str, RigidTransform]] = {}
         self._dynamic: dict[str, tuple[str, list[int], list[RigidTransform]]] = {}
+        #: per dynamic frame, its knots as arrays (stamps, rotations, translations) for lookup_many
+        self._arrays: dict[str, tuple[np.ndarray, Rotation, np.ndarray]] = {}
         self.history_ns = history_ns
         self.extrapolation_ns = extrapolation_ns
 
@@ -94,6 +96,7 @@ class TransformBuffer:
         if static:
             self._static[tf.child_frame] = (tf.parent_frame, rigid)
             return
+        self._arrays.pop(tf.child_frame, None)
         parent, stamps, values = self._dynamic.setdefault(tf.child_frame, (tf.parent_frame, [], []))
         if parent != tf.parent_frame:
             raise ValueError(
@@ -229,16 +232,25 @@ class TransformBuffer:
         _, knots, values = self._dynamic[child]
         if not knots:
             return np.full((n, 3, 3), np.nan), np.full((n, 3), np.nan), np.zeros(n, dtype=bool)
-        knot_ns = np.asarray(knots, dtype=np.int64)
-        ok = (stamps >= knot_ns[0] - self.extrapolation_ns) & (stamps <= knot_ns[-1] + self.extrapolation_ns)
-        translations = np.stack([v.translation for v in values])
+        if child not in self._arrays:
+            self._arrays[child] = (np.asarray(knots, dtype=np.int64),
+                                   Rotation.from_matrix(np.stack([v.rotation for v in values])),
+                                   np.stack([v.translation for v in values]))
+        all_ns, all_rot, all_trans = self._arrays[child]
+        ok = (stamps >= all_ns[0] - self.extrapolation_ns) & (stamps <= all_ns[-1] + self.extrapolation_ns)
         if len(knots) == 1:
             return (np.broadcast_to(values[0].rotation, (n, 3, 3)),
-                    np.broadcast_to(translations[0], (n, 3)), ok)
+                    np.broadcast_to(all_trans[0], (n, 3)), ok)
+        # only the knots around the asked stamps take part (a long history need not be slerped whole)
+        lo = max(int(np.searchsorted(all_ns, stamps.min(), side="right")) - 1, 0) if n else 0
+        hi = min(int(np.searchsorted(all_ns, stamps.max(), side="left")) + 1, len(all_ns)) if n else 2
+        if hi - lo < 2:
+            lo, hi = (hi - 2, hi) if hi >= 2 else (0, 2)
+        knot_ns, translations = all_ns[lo:hi], all_trans[lo:hi]
         # Interpolate in seconds relative to the first knot (int64 ns would lose precision as float).
         knot_s = (knot_ns - knot_ns[0]) * 1e-9
         query_s = np.clip((stamps - knot_ns[0]) * 1e-9, 0.0, knot_s[-1])
-        slerp = Slerp(knot_s, Rotation.from_matrix(np.stack([v.rotation for v in values])))
+        slerp = Slerp(knot_s, all_rot[lo:hi])
         rotations = slerp(query_s).as_matrix()
         position = np.column_stack([np.interp(query_s, knot_s, translations[:, k]) for k in range(3)])
         return rotations, position, ok

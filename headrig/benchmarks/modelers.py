@@ -237,7 +237,8 @@ def bench_laser(scenes: list[str], seeds: list[int], modes: list[str], knob_case
         scene = load_named_scene(name)
         for seed in seeds:
             for mode in modes:
-                cameras = mode == "door" and knobs_left > 0
+                # the knob (stereo rendering) on the first seed of each scene in turn
+                cameras = mode == "door" and seed == seeds[0] and knobs_left > 0
                 knobs_left -= cameras
                 t0 = time.perf_counter()
                 outputs, truths = run_case(scene, mode, seed, cameras=cameras)
