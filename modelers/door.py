@@ -81,7 +81,8 @@ class _Wall:
 
 
 class DoorModeler(Modeler):
-    """See the module docstring. Options: ``leaf_thickness_mm`` (40), ``max_scans`` (120)."""
+    """See the module docstring. Options: ``leaf_thickness_mm`` (40), ``max_scans`` (120), ``hand_every``
+    (look for the hand in every 2nd stereo pair)."""
 
     mode: ClassVar[str] = "door"
 
@@ -99,6 +100,8 @@ class DoorModeler(Modeler):
             return
         if isinstance(message, StereoFramePair):
             self.stereo_frames += 1
+            if (self.stereo_frames - 1) % max(int(self.context.options.get("hand_every", 2)), 1):
+                return     # the hand moves slowly: 15 sightings a second are plenty
             rectifier = self._rectifier(message)
             if rectifier is None:
                 return

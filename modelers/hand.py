@@ -197,24 +197,34 @@ def sight_hand(left_rect: np.ndarray, right_rect: np.ndarray, encoding: str, rec
     skin_l, skin_r = skin_mask(left_rect, encoding), skin_mask(right_rect, encoding)
     if not skin_l.any() or not skin_r.any():
         return "no hand"
-    # skin-coloured surfaces out of reach (a wooden floor or door the arm crosses in the image) are cut
-    # away where dense stereo sees them beyond reach; the skin's own smooth shading mostly has no
-    # disparity and stays
+    seen = _within_reach(skin_l, skin_r, max_disparity, left_rect.shape[1], rectifier, stamp_ns, frame_id)
+    if not isinstance(seen, str):
+        return seen
+    # skin-coloured surfaces out of reach (a wooden floor or door the arm crosses in the image) merge with
+    # the arm: cut away what dense stereo puts beyond reach (the skin's own smooth shading mostly has no
+    # disparity and stays) and try again
     from headrig.modelers.edges import disparity_sgbm, to_gray
 
     disp = disparity_sgbm(to_gray(left_rect, encoding), to_gray(right_rect, encoding), max_disparity)
     far = np.isfinite(disp) & (disp < float(geometry.disparity_from_depth(MAX_REACH_MM / 1000.0)))
     # the matcher's window smears the background's disparity a few pixels onto the hand's outline
     far = cv2.erode(far.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-    if far.any():
-        skin_l[far] = 0
-        ys, xs = np.nonzero(far)
-        xr = np.round(xs - disp[ys, xs]).astype(int)
-        inside = (xr >= 0) & (xr < skin_r.shape[1])
-        skin_r[ys[inside], xr[inside]] = 0
-        opened = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
-        skin_l = cv2.morphologyEx(skin_l, cv2.MORPH_OPEN, opened)
-        skin_r = cv2.morphologyEx(skin_r, cv2.MORPH_OPEN, opened)
+    if not far.any():
+        return seen
+    skin_l[far] = 0
+    ys, xs = np.nonzero(far)
+    xr = np.round(xs - disp[ys, xs]).astype(int)
+    inside = (xr >= 0) & (xr < skin_r.shape[1])
+    skin_r[ys[inside], xr[inside]] = 0
+    opened = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    skin_l = cv2.morphologyEx(skin_l, cv2.MORPH_OPEN, opened)
+    skin_r = cv2.morphologyEx(skin_r, cv2.MORPH_OPEN, opened)
+    return _within_reach(skin_l, skin_r, max_disparity, left_rect.shape[1], rectifier, stamp_ns, frame_id)
+
+
+def _within_reach(skin_l: np.ndarray, skin_r: np.ndarray, max_disparity: float, width_px: int, rectifier: Any,
+                  stamp_ns: int, frame_id: str) -> HandSighting | str:
+    """The largest skin region (of the three largest) whose grasp point is within arm's reach."""
     rights = _regions(skin_r, 0.002, 0.35)
     lefts = _regions(skin_l, 0.002, 0.35)
     if not lefts or not rights:
@@ -225,7 +235,7 @@ def sight_hand(left_rect: np.ndarray, right_rect: np.ndarray, encoding: str, rec
         if right is None:
             reason = "the hand does not match between the images"
             continue
-        seen = _sight(region, right, left_rect.shape[1], rectifier, stamp_ns, frame_id)
+        seen = _sight(region, right, width_px, rectifier, stamp_ns, frame_id)
         if isinstance(seen, str):
             reason = seen
         elif MIN_REACH_MM <= seen.grasp_mm[2] <= MAX_REACH_MM:
