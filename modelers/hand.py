@@ -205,7 +205,10 @@ def sight_hand(left_rect: np.ndarray, right_rect: np.ndarray, encoding: str, rec
     # disparity and stays) and try again
     from headrig.modelers.edges import disparity_sgbm, to_gray
 
-    disp = disparity_sgbm(to_gray(left_rect, encoding), to_gray(right_rect, encoding), max_disparity)
+    # at half resolution: reach (<= 1 m) against the floor (>= 1.5 m away) is a coarse distinction
+    small = disparity_sgbm(cv2.pyrDown(to_gray(left_rect, encoding)), cv2.pyrDown(to_gray(right_rect, encoding)),
+                           max_disparity / 2.0)
+    disp = 2.0 * cv2.resize(small, (left_rect.shape[1], left_rect.shape[0]), interpolation=cv2.INTER_NEAREST)
     far = np.isfinite(disp) & (disp < float(geometry.disparity_from_depth(MAX_REACH_MM / 1000.0)))
     # the matcher's window smears the background's disparity a few pixels onto the hand's outline
     far = cv2.erode(far.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
