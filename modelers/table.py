@@ -113,6 +113,9 @@ class TableModeler(Modeler):
         hit = np.abs(r) < 3.0 * sig
         # a return at the top's height on a wall or a leg is not the top: the top is flat along the scan
         hit &= _flat_along_scan(rays)[ok]
+        # nor is one under a surface that goes on upwards (a wall next to the table's end)
+        ret_xy = rays.origin_mm[ok, :2] + np.nan_to_num(rays.range_mm[ok], posinf=0.0)[:, None] * dirs[:, :2]
+        hit &= ~_below_something(rays, floor, height, ret_xy)
         if np.count_nonzero(hit) < 30:
             return self.cannot_model("the table top was hit by too few beams to outline it", stamp,
                                      height_mm=round(height, 1))
@@ -120,8 +123,12 @@ class TableModeler(Modeler):
         (cx, cy), (w, h), ang = cv2.minAreaRect(top_pts.astype(np.float32))
         yaw = math.radians(ang)
         rot = rotation_2d(yaw)
-        centre = np.array([cx, cy])
-        half = np.array([w / 2, h / 2])
+        # the extent without the odd stray return (one beam grazing a wall at the top's height): 0.1 % of
+        # the points may lie outside on each side
+        local = (top_pts - np.array([cx, cy])) @ rot
+        lo_q, hi_q = np.percentile(local, [0.1, 99.9], axis=0)
+        centre = np.array([cx, cy]) + rot @ ((lo_q + hi_q) / 2)
+        half = (hi_q - lo_q) / 2
         # each edge from the rays crossing the plane near it (not occluded above the plane)
         u = (xy - centre) @ rot
         d_local = dirs[:, :2] @ rot
@@ -177,6 +184,20 @@ class TableModeler(Modeler):
         view = TopView(f"table {size[0]:.0f} x {size[1]:.0f} mm, height {height:.0f} mm",
                        subsample(xy[hit]), (outline,))
         return ModelOutput(result, tuple(markers), (Mesh("table", verts, faces),), view)
+
+
+def _below_something(rays: ScanRays, floor: np.ndarray, height: float, xy: np.ndarray,
+                     cell_mm: float = 50.0) -> np.ndarray:
+    """For returns at ``xy``: whether some return lies above the top's height (60-1500 mm over it) in
+    the same 50 mm cell: a vertical surface, not a table top."""
+    pts = rays.points_mm()
+    z = pts[:, 2] - floor[rays.scan[rays.valid]]
+    above = pts[(z > height + 60.0) & (z < height + 1500.0), :2]
+    if not len(above) or not len(xy):
+        return np.zeros(len(xy), bool)
+    cells = {(int(a), int(b)) for a, b in np.floor(above / cell_mm)}
+    keys = np.floor(xy / cell_mm).astype(int)
+    return np.array([(int(a), int(b)) in cells for a, b in keys], bool)
 
 
 def _flat_along_scan(rays: ScanRays, max_slope: float = 0.35) -> np.ndarray:
