@@ -120,7 +120,7 @@ class TableModeler(Modeler):
             return self.cannot_model("the table top was hit by too few beams to outline it", stamp,
                                      height_mm=round(height, 1))
         top_pts = _largest_cluster(xy[hit])
-        (cx, cy), (w, h), ang = cv2.minAreaRect(top_pts.astype(np.float32))
+        (cx, cy), _size, ang = cv2.minAreaRect(top_pts.astype(np.float32))
         yaw = math.radians(ang)
         rot = rotation_2d(yaw)
         # the extent without the odd stray return (one beam grazing a wall at the top's height): 0.1 % of
