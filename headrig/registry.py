@@ -56,6 +56,7 @@ DECODERS: dict[str, str] = {
 #: ``headrig bench AREA`` -> callable(args: list[str]) -> dict (the JSON printed last)
 BENCHES: dict[str, str] = {
     "recorder": "headrig.benchmarks.recorder:run",
+    "modelers": "headrig.benchmarks.modelers:run",
     "batch": "headrig.benchmarks.batch:run",
     "urg": "headrig.drivers.urg.bench:run",
     "imu": "headrig.benchmarks.imu:run",
@@ -68,6 +69,9 @@ BENCHES: dict[str, str] = {
 
 #: mode name -> Modeler class (see headrig.modeling)
 MODELERS: dict[str, str] = {
+    "room": "headrig.modelers.room:RoomModeler",
+    "door": "headrig.modelers.door:DoorModeler",
+    "table": "headrig.modelers.table:TableModeler",
     "articulated": "headrig.modelers.articulated:ArticulatedModeler",
     "chair": "headrig.modelers.chair:ChairModeler",
     "furniture": "headrig.modelers.furniture:FurnitureModeler",
