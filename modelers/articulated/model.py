@@ -33,15 +33,16 @@ from scipy.spatial.transform import Rotation
 from headrig.modelers.articulated.correspondence import MatchParams, TrackingResult, describe, track_surfaces
 from headrig.modelers.articulated.geometry import project_on, transform_points
 from headrig.modelers.articulated.joints import (
-    ModelChoice,
-    RevoluteFit,
-    estimate_prismatic,
     estimate_revolute,
-    fit_hinge,
     rotation_about,
-    select_joint_model,
     signed_angle_about,
     unit,
+)
+from headrig.modelers.articulated.surface_joint import (
+    SurfaceJointFit,
+    fit_revolute_surfaces,
+    select_surface_joint,
+    visibility_segments,
 )
 from headrig.modelers.articulated.surfaces import FrameSurfaces, Intrinsics, SegmentationParams, Surface
 
@@ -60,10 +61,10 @@ class ModelingParams:
     c_turn_deg: float = 20.0          # … unless its normal turns more than this
     max_size_change: float = 0.08     # relative σ of the ellipse axes of a surface sliding in its plane
     max_planarity: float = 0.2        # σ3/σ2 of the reference (an arm is ~0.4)
-    max_size_drift: float = 0.2       # the reference's ellipse axes stay within this of their median …
-    min_steady_share: float = 0.6     # … in this share of its observations
     max_joint_rms_mm: float = 10.0    # its centres fit the joint model this well (75th percentile) …
     max_joint_rms_rel: float = 0.03   # … or within this fraction of its size
+    max_joint_plane_mm: float = 6.0   # its planes fit the joint this well (75th percentile) …
+    max_joint_normal_deg: float = 2.5  # … and its normals
     max_reference_candidates: int = 4
     samples: int = 12                 # frame pairs sampled per surface for the classification
     min_reference_motion_mm: float = 40.0   # a sampled pair must move the reference at least this …
@@ -171,7 +172,7 @@ class ArticulatedModel:
     movable_tracks: list[int] = field(default_factory=list)
     tracks: list[Track] = field(default_factory=list)
     reference: int = -1
-    choice: ModelChoice | None = None
+    choice: SurfaceJointFit | None = None
     tracking: TrackingResult | None = None
     states: np.ndarray = field(default_factory=lambda: np.zeros(0))   # per frame (nan = unknown)
     key_frames: list[int] = field(default_factory=list)
@@ -231,9 +232,9 @@ def build_tracks(frames: list[FrameData], tracking: TrackingResult) -> list[Trac
 def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams) -> list[int]:
     """Tracks that qualify as the paper's reference surface (equation 2), best first.
 
-    Besides C_time, C_area and C_motion: planar, and rigid — a surface of the part keeps its size while
-    it moves (most observations within ``max_size_drift`` of the track's median ellipse), where a static
-    surface that something occludes or uncovers changes size as its centre shifts.
+    Besides C_time, C_area and C_motion: planar, and its *plane* must shift or turn — a static surface that
+    something occludes or uncovers moves its centre, never its plane. A part sliding within its own plane
+    (a sliding door) is accepted only when it keeps its size exactly while its centre moves.
     """
     need = max(p.c_time_frames, int(p.c_time_fraction * n_frames))
     scored: list[tuple[float, int]] = []
@@ -244,9 +245,6 @@ def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams) 
             continue
         sig = np.array([s.sigmas_mm[:2] for s in t.surfaces])
         med = np.median(sig, axis=0)
-        steady_share = float(np.mean(np.all(np.abs(sig - med) <= p.max_size_drift * med, axis=1)))
-        if steady_share < p.min_steady_share:
-            continue
         # the plane must shift or turn — or, for a part sliding within its own plane, the centre must move
         # while the surface keeps its size exactly
         offsets = np.einsum("ij,ij->i", t.normals, t.centres)
@@ -266,16 +264,24 @@ def select_reference(tracks: list[Track], n_frames: int, p: ModelingParams) -> i
     return cands[0] if cands else -1
 
 
-def _turns_with_its_arc(centres: np.ndarray, fit: RevoluteFit, p: ModelingParams) -> bool:
-    """A rigid part turns its normal by the angle its centre sweeps about the axis; a static surface
-    whose centre wanders as it is uncovered does not."""
-    phi = signed_angle_about(fit.axis_dir, centres[0] - fit.axis_point, centres - fit.axis_point)
-    theta = fit.angles_rad
-    sweep = float(np.percentile(theta, 95) - np.percentile(theta, 5))    # a stray frame is no turn
-    if np.degrees(sweep) < p.c_turn_deg:
-        return False
-    gap = np.abs(np.angle(np.exp(1j * (phi - theta))))
-    return bool(np.degrees(np.median(gap)) <= max(3.0, 0.1 * np.degrees(sweep)))
+def _joint_verdict(fit: SurfaceJointFit, t: Track, p: ModelingParams) -> str:
+    """Why a reference candidate's joint fit is not good enough ("" when it is)."""
+    if fit.joint == "rigid":
+        return (f"it moved as no joint (turned {fit.sweep_deg:.0f}°, travelled {fit.travel_mm:.0f} mm: the best "
+                "model is rigid, i.e. its motion is what visibility changes explain)")
+    size = 4.0 * float(np.median([s.sigmas_mm[0] for s in t.surfaces]))
+    tol = max(p.max_joint_rms_mm, p.max_joint_rms_rel * size)
+    res = fit.residual_p75
+    if res["centre_mm"] > tol:
+        return (f"its centres are {res['centre_mm']:.0f} mm (75th percentile) off the best {fit.joint} joint "
+                f"(allowed {tol:.0f} mm)")
+    if res["plane_mm"] > p.max_joint_plane_mm:
+        return (f"its plane is {res['plane_mm']:.0f} mm (75th percentile) off the best {fit.joint} joint "
+                f"(allowed {p.max_joint_plane_mm:.0f} mm)")
+    if res["normal_deg"] > p.max_joint_normal_deg:
+        return (f"its normal is {res['normal_deg']:.1f}° (75th percentile) off the best {fit.joint} joint "
+                f"(allowed {p.max_joint_normal_deg:.1f}°)")
+    return ""
 
 
 def rect_centres(track: Track, frames: list[FrameData]) -> np.ndarray:
@@ -300,48 +306,58 @@ def rect_centres(track: Track, frames: list[FrameData]) -> np.ndarray:
 # --------------------------------------------------------------------------- classification
 
 
-def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.random.Generator) -> None:
-    """Label each track movable / background / other against the reference (in place)."""
+def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.random.Generator, joint: str,
+                    u: np.ndarray, a: np.ndarray, ref_states: np.ndarray) -> None:
+    """Label each track movable / background / other against the reference (in place).
+
+    For sampled frame pairs the reference's joint motion between them (the fitted joint at the
+    reference's states; the paper uses the rigid transform of its ellipsoid axes, which a changing
+    visible region tilts) predicts where a surface of the part would be; a movable surface lands there
+    (position and normal), a background one stays, anything else (the arm, a helper) does neither.
+    """
     ref.label = MOVABLE
+    cos_thr = np.cos(np.radians(p.ang_threshold_deg))
+    cos_still = np.cos(np.radians(2 * p.ang_threshold_deg))
     for t in tracks:
         if t.index == ref.index:
             continue
         common = np.intersect1d(t.frames, ref.frames)
         if len(common) < 3:
             continue
-        # sample pairs (t, td) over which the reference moved the most: a surface that only roughly
-        # follows the part (the hand and arm pulling it) drifts away from the prediction there
         sub = common if len(common) <= 40 else common[np.linspace(0, len(common) - 1, 40).astype(int)]
         ia_all, ib_all = np.triu_indices(len(sub), 1)
         ref_idx = np.array([ref.at(f) for f in sub])
-        move = np.linalg.norm(ref.centres[ref_idx[ib_all]] - ref.centres[ref_idx[ia_all]], axis=1)
-        turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", ref.normals[ref_idx[ia_all]],
-                                                      ref.normals[ref_idx[ib_all]]), -1, 1)))
-        strength = np.maximum(move / p.min_reference_motion_mm, turn / p.min_reference_turn_deg)
-        ok = np.flatnonzero(strength >= 1.0)
+        t_idx = np.array([t.at(f) for f in sub])
+        ds = ref_states[ref_idx[ib_all]] - ref_states[ref_idx[ia_all]]
+        # how far the joint motion would carry this surface: pairs that barely move it cannot tell
+        # movable from static
+        if joint == "revolute":
+            rel = t.centres[t_idx] - a
+            radius = np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)
+            move = np.abs(ds) * radius[ia_all]
+            turn = np.degrees(np.abs(ds))
+        else:
+            move = np.abs(ds)
+            turn = np.zeros(len(ds))
+        reach = np.linalg.norm(t.centres[t_idx[ib_all]] - ref.centres[ref_idx[ib_all]], axis=1)
+        thr = p.dist_threshold_mm + p.dist_threshold_rel * reach
+        ok = np.flatnonzero((move >= 2 * thr) | (turn >= 2 * p.ang_threshold_deg))
         if len(ok) > p.samples:
-            top = ok[np.argsort(-strength[ok])[: 3 * p.samples]]
+            top = ok[np.argsort(-move[ok])[: 3 * p.samples]]
             ok = rng.choice(top, p.samples, replace=False)
-        pairs = [(int(ref_idx[ia_all[k]]), int(ref_idx[ib_all[k]])) for k in ok]
-        if len(pairs) < 2:
+        if len(ok) < 2:
             continue
         cm = cb = co = 0.0
-        for ia, ib in pairs:
-            fa, fb = ref.frames[ia], ref.frames[ib]
-            ja, jb = t.at(fa), t.at(fb)
-            rot = ref.axes[ib] @ ref.axes[ia].T
-            pred_c = rot @ (t.centres[ja] - ref.centres[ia]) + ref.centres[ib]
+        for k in ok:
+            ja, jb = t_idx[ia_all[k]], t_idx[ib_all[k]]
+            rot, tr = _part_transform(joint, u, a, float(ds[k]))
+            pred_c = rot @ t.centres[ja] + tr
             pred_n = rot @ t.normals[ja]
-            reach = np.linalg.norm(t.centres[jb] - ref.centres[ib])
-            thr = p.dist_threshold_mm + p.dist_threshold_rel * reach
-            cos_thr = np.cos(np.radians(p.ang_threshold_deg))
-            # a pair that moves the candidate less than the tolerances cannot tell movable from static
-            if (np.linalg.norm(pred_c - t.centres[ja]) < 2 * thr
-                    and pred_n @ t.normals[ja] > np.cos(np.radians(2 * p.ang_threshold_deg))):
+            if (np.linalg.norm(pred_c - t.centres[ja]) < 2 * thr[k] and pred_n @ t.normals[ja] > cos_still):
                 continue
-            dm = float(np.linalg.norm(pred_c - t.centres[jb]) < thr)
+            dm = float(np.linalg.norm(pred_c - t.centres[jb]) < thr[k])
             am = float(pred_n @ t.normals[jb] >= cos_thr)
-            db = float(np.linalg.norm(t.centres[ja] - t.centres[jb]) < thr)
+            db = float(np.linalg.norm(t.centres[ja] - t.centres[jb]) < thr[k])
             ab = float(t.normals[ja] @ t.normals[jb] >= cos_thr)
             gm = p.w_dist * dm + p.w_ang * am
             gb = p.w_dist * db + p.w_ang * ab
@@ -358,15 +374,10 @@ def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.
 # --------------------------------------------------------------------------- joint
 
 
-def _fit_revolute_tracks(tracks: list[Track], u0: np.ndarray, a0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Refine the hinge axis over several movable tracks (shared axis, per-track circle / envelope)."""
-    u, a, _, _ = fit_hinge([(t.centres, t.normals) for t in tracks], u0, a0)
-    return u, a
-
-
 def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u: np.ndarray,
-                  a: np.ndarray, ref_plane_states: np.ndarray | None, p: ModelingParams) -> np.ndarray:
-    """Joint state per frame (rad or mm; nan = unknown), from the reference and the other movable tracks."""
+                  a: np.ndarray, ref_states: np.ndarray, p: ModelingParams) -> np.ndarray:
+    """Joint state per frame (rad or mm; nan = unknown), from the reference (its trusted observations'
+    states, nan elsewhere) and the other movable tracks."""
     states = np.full(n_frames, np.nan)
 
     def trusted(t: Track) -> bool:
@@ -375,10 +386,14 @@ def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u:
     def raw(t: Track) -> np.ndarray:
         if joint == "revolute":
             return signed_angle_about(u, t.normals[0], t.normals)
+        cos = float(unit(t.normals.mean(0)) @ u)
+        if abs(cos) > 0.5:
+            # the plane's offset: independent of how much of the surface is visible
+            offsets = np.einsum("ij,ij->i", t.normals, t.centres)
+            return (offsets - offsets[0]) / cos
         return (t.centres - t.centres[0]) @ u
 
-    ref_raw = ref_plane_states if ref_plane_states is not None else raw(ref)
-    states[ref.frames] = ref_raw
+    states[ref.frames] = ref_states
     for t in tracks:
         if t.label != MOVABLE or t.index == ref.index or not trusted(t):
             continue
@@ -390,7 +405,10 @@ def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u:
         common = np.intersect1d(t.frames, ref.frames)
         if len(common) < 2:
             continue
-        off = np.median([states[f] - r[t.at(f)] for f in common])
+        diffs = np.array([states[f] - r[t.at(f)] for f in common])
+        if not np.isfinite(diffs).any():
+            continue
+        off = float(np.nanmedian(diffs))
         missing = [i for i, f in enumerate(t.frames) if np.isnan(states[f])]
         for i in missing:
             states[t.frames[i]] = r[i] + off
@@ -600,62 +618,59 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
                                 f"moving more than {p.c_motion_mm:.0f} mm over more than "
                                 f"{max(p.c_time_frames, int(p.c_time_fraction * n_frames))} frames",
                                 tracks=tracks, tracking=tracking)
-    # the reference must move as a joint: the first candidate whose centres fit a revolute or prismatic
-    # model closely (a helper's torso walking along, or a surface merging with its neighbours, does not)
-    chosen: tuple[int, np.ndarray, ModelChoice] | None = None
-    first: tuple[int, ModelChoice] | None = None
+    # the reference must move as a joint: the first candidate whose planes and centres fit a revolute or
+    # prismatic model closely (a helper's torso walking along, or a surface merging with its neighbours, does not)
+    chosen: tuple[int, np.ndarray, np.ndarray, SurfaceJointFit] | None = None
+    rejected: list[str] = []
     for ci in cands[: p.max_reference_candidates]:
         t = tracks[ci]
         c = rect_centres(t, frames)
-        ch = select_joint_model(c, t.normals[:, None, :], path_spacing_mm=0.0)
-        if first is None:
-            first = (ci, ch)
-        size = 4.0 * float(np.median([s.sigmas_mm[0] for s in t.surfaces]))
-        if ch.joint == "revolute" and ch.revolute is not None and not _turns_with_its_arc(c, ch.revolute, p):
+        sig = np.array([s.sigmas_mm[:2] for s in t.surfaces])
+        fit = select_surface_joint(c, t.normals, sig, p.c_turn_deg, p.c_motion_mm)
+        verdict = _joint_verdict(fit, t, p)
+        if verdict:
+            rejected.append(f"track {ci} ({len(t.frames)} frames, {t.f_area / 1e3:.0f}k mm²): {verdict}")
             continue
-        if ch.joint != "rigid" and ch.p75_mm[ch.joint] <= max(p.max_joint_rms_mm, p.max_joint_rms_rel * size):
-            chosen = (ci, c, ch)
-            break
+        chosen = (ci, c, visibility_segments(sig), fit)
+        break
     if chosen is None:
-        assert first is not None
-        ci, ch = first
-        model = ArticulatedModel(False, tracks=tracks, reference=ci, choice=ch, tracking=tracking)
-        model.reason = (f"no moving surface moved as a revolute or prismatic joint (best: {ch.joint}, residual "
-                        f"{ch.p75_mm[ch.joint]:.0f} mm (75th percentile) over {len(tracks[ci].frames)} frames)")
+        model = ArticulatedModel(False, tracks=tracks, reference=cands[0], tracking=tracking)
+        model.reason = ("no moving surface moved as a revolute or prismatic joint: " + "; ".join(rejected))
         return model
-    ref_i, centres, choice = chosen
+    ref_i, centres, ref_segments, choice = chosen
     ref = tracks[ref_i]
     model = ArticulatedModel(True, tracks=tracks, reference=ref_i, choice=choice, tracking=tracking)
     joint = choice.joint
     model.joint = joint
-    classify_tracks(tracks, ref, p, rng)
+    model.fit_rms_mm = choice.rms_mm
+    u, a = choice.axis_dir, choice.axis_point
+    if joint == "revolute" and p.revolute_method == "bisector":
+        fit_b = estimate_revolute(centres, ref.normals, "bisector", p.bisector_key_step)
+        u, a = fit_b.axis_dir, fit_b.axis_point
+        model.fit_rms_mm = fit_b.rms_mm
+    inl = choice.inliers
+    first = int(np.argmax(inl))
+    ref_states = choice.states if joint == "prismatic" else signed_angle_about(u, ref.normals[first], ref.normals)
+    ref_states = np.where(inl, ref_states, np.nan)
+    classify_tracks(tracks, ref, p, rng, joint, u, a, ref_states)
     t1 = time.perf_counter()
 
-    # --- joint
-    plane_states = None
-    if joint == "revolute":
-        fit = estimate_revolute(centres, ref.normals, p.revolute_method, p.bisector_key_step)
-        u, a = fit.axis_dir, fit.axis_point
-        model.fit_rms_mm = fit.rms_mm
-        # other large, planar movable surfaces that turned enough share the axis (their normals are
-        # trustworthy; a thin edge's minor axis is not)
+    # --- joint: other large, planar movable surfaces that turned enough share the axis (their normals are
+    # trustworthy; a thin edge's minor axis is not)
+    if joint == "revolute" and p.revolute_method == "wide":
         helpers = [t for t in tracks if t.label == MOVABLE and t.index != ref.index and _trusted(t, p)
                    and np.degrees(np.ptp(signed_angle_about(u, t.normals[0], t.normals))) >= 10]
-        if p.revolute_method == "wide" and helpers:
-            u2, a2 = _fit_revolute_tracks([ref, *helpers], u, a)
+        if helpers:
+            obs = [(centres, ref.normals, ref_segments)]
+            obs += [(rect_centres(t, frames), t.normals,
+                     visibility_segments(np.array([s.sigmas_mm[:2] for s in t.surfaces]))) for t in helpers]
+            u2, a2, _groups, _cost = fit_revolute_surfaces(obs, u, a)
             if u2 @ u < 0:
                 u2 = -u2
             u, a = u2, a2
-    else:
-        mean_n = unit(ref.normals.mean(0))
-        offsets = np.einsum("ij,j->i", ref.centres, mean_n)
-        pfit = estimate_prismatic(centres, mean_n, offsets)
-        u, a = pfit.direction, pfit.point
-        plane_states = pfit.states_mm
-        model.fit_rms_mm = pfit.rms_mm
-    states = _track_states(tracks, ref, n_frames, joint, u, a, plane_states, p)
+    states = _track_states(tracks, ref, n_frames, joint, u, a, ref_states, p)
     if joint == "prismatic":
-        _extend_prismatic_states(frames, ref, states, u, unit(ref.normals.mean(0)))
+        _extend_prismatic_states(frames, ref, states, u, unit(ref.normals[inl].mean(0)), first)
     known = np.flatnonzero(np.isfinite(states))
     # canonical pose: the most closed observed state
     tb = int(known[np.argmin(states[known])])
@@ -669,7 +684,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
 
     def labels_in(frame: int, ids: set[int]) -> np.ndarray:
         col = tracking.matrix[:, frame]
-        out = np.zeros(len(frames[frame].surfaces.surfaces) + 1, bool)
+        out = np.zeros(frames[frame].surfaces.n_labels, bool)
         for tid in ids:
             if col[tid] >= 0:
                 out[frames[frame].surfaces.surfaces[col[tid]].label] = True
@@ -717,7 +732,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         pts, idx = _grid_points(fd)
         lab = fd.surfaces.labels.ravel()[idx]
         inside = box.contains(transform_points(pts, rot.T, -rot.T @ tr), margin)
-        n_lab = len(fd.surfaces.surfaces) + 1
+        n_lab = fd.surfaces.n_labels
         cnt_in = np.bincount(lab[inside], minlength=n_lab)[:n_lab]
         cnt = np.bincount(lab, minlength=n_lab)[:n_lab]
         mostly = (cnt_in >= 10) & (cnt_in >= p.box_inside_fraction * np.maximum(cnt, 1))
@@ -866,7 +881,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
 
 
 def _extend_prismatic_states(frames: list[FrameData], ref: Track, states: np.ndarray, u: np.ndarray,
-                             normal: np.ndarray, max_step_mm: float = 60.0, max_spread_mm: float = 15.0) -> None:
+                             normal: np.ndarray, first: int = 0, max_step_mm: float = 60.0,
+                             max_spread_mm: float = 15.0) -> None:
     """Follow the front back to the frames before its track began (in place).
 
     A drawer front nearly flush with the cabinet merges with the cabinet's face while closed, so its
@@ -877,12 +893,12 @@ def _extend_prismatic_states(frames: list[FrameData], ref: Track, states: np.nda
     cos = float(normal @ u)
     if abs(cos) < 0.5:
         return
-    f0 = int(ref.frames[0])
+    f0 = int(ref.frames[first])
     s0 = states[f0]
     if f0 == 0 or not np.isfinite(s0):
         return
-    pts = frames[f0].to_out(ref.surfaces[0].sample_mm)
-    q = (pts - ref.centres[0]) @ ref.axes[0][:, :2]
+    pts = frames[f0].to_out(ref.surfaces[first].sample_mm)
+    q = (pts - ref.centres[first]) @ ref.axes[first][:, :2]
     lim = 0.7 * np.max(np.abs(q), axis=0)
     pts = pts[np.all(np.abs(q) <= lim, axis=1)]
     if len(pts) < 20:

@@ -84,12 +84,14 @@ class ArticulatedModeler(Modeler):
         self._infos: dict[str, CameraInfo] = {}
         self._depth_frame: str | None = None
         self._rays: RayGrid | None = None
-        self._frames: list[tuple[FrameSurfaces, np.ndarray]] = []
+        self._frames: list[tuple[FrameSurfaces, np.ndarray, int]] = []
+        self._posed_inputs: list[int] = []
         self._keep_every = 1
         self._seen = 0
         self._bad_frames: list[str] = []
         self._other_frames = 0
         self.last_model: ArticulatedModel | None = None
+        self.last_frames: list[FrameData] = []
 
     # ------------------------------------------------------------------ input
 
@@ -134,7 +136,7 @@ class ArticulatedModeler(Modeler):
             self._rays = RayGrid(intr, self.segmentation.step)
         fs = extract_surfaces(depth_mm, intr, self.segmentation, self._rays, msg.stamp_ns, msg.frame_id)
         keep = msg.depth if msg.encoding == "16UC1" else np.nan_to_num(depth_mm, nan=0.0)
-        self._frames.append((fs, keep))
+        self._frames.append((fs, keep, self._seen - 1))
         if len(self._frames) > self.max_frames:
             # a long sequence: keep every other frame from now on (tracking tolerates the larger steps)
             self._frames = self._frames[::2]
@@ -152,6 +154,7 @@ class ArticulatedModeler(Modeler):
             return [self.cannot_model(f"need at least 8 depth frames of the part being opened, found "
                                       f"{len(self._frames)}", frames=len(self._frames), notes=notes)]
         frames, out_frame = self._posed_frames(notes)
+        self.last_frames = frames
         if len(frames) < 8:
             return [self.cannot_model("fewer than 8 depth frames have a camera pose", frames=len(frames),
                                       notes=notes)]
@@ -178,22 +181,34 @@ class ArticulatedModeler(Modeler):
         tf = self.context.transforms
         posed: list[FrameData] = []
         missing = 0
-        for fs, depth in self._frames:
+        inputs: list[int] = []
+        for fs, depth, index in self._frames:
             try:
                 rigid = tf.lookup(WORLD, fs.frame_id, fs.stamp_ns)
             except LookupError:
                 missing += 1
                 continue
             posed.append(FrameData(fs, depth, rigid.rotation, rigid.translation * 1000.0))
-        if missing == 0:
-            return posed, WORLD
-        if len(posed) >= max(8, len(self._frames) // 2):
-            notes.append(f"{missing} frame(s) without a world pose of {self._depth_frame!r} dropped")
+            inputs.append(index)
+        if missing == 0 or len(posed) >= max(8, len(self._frames) // 2):
+            if missing:
+                notes.append(f"{missing} frame(s) without a world pose of {self._depth_frame!r} dropped")
+            self._posed_inputs = inputs
             return posed, WORLD
         frame = self._depth_frame or "camera"
         notes.append(f"no world pose of {frame!r} known: model reported in the camera frame {frame!r} "
                      "(assumes a still camera)")
-        return [FrameData(fs, depth, np.eye(3), np.zeros(3)) for fs, depth in self._frames], frame
+        self._posed_inputs = [index for _, _, index in self._frames]
+        return [FrameData(fs, depth, np.eye(3), np.zeros(3)) for fs, depth, _ in self._frames], frame
+
+    def frame_index(self, frame: int) -> int:
+        """Which depth image (0-based, in arrival order) the modelled frame ``frame`` was (after
+        :meth:`finish`)."""
+        return self._posed_inputs[frame]
+
+    def frame_surfaces(self, frame: int) -> FrameSurfaces:
+        """The surfaces extracted from the modelled frame ``frame`` (after :meth:`finish`)."""
+        return self.last_frames[frame].surfaces
 
     def _output(self, model: ArticulatedModel, result: dict[str, Any], frame: str, stamp: int) -> ModelOutput:
         box = model.box

@@ -74,6 +74,9 @@ class SegmentationParams:
     grow_iterations: int = 6           # grid steps the regions grow back over the edge band
     samples_per_surface: int = 256     # points (+ normals) kept per surface for modelling
     contour_points: int = 240          # contour points kept per surface
+    merge_occluded: bool = True        # join coplanar pieces of one surface split by an occluder (an arm)
+    merge_max_angle_deg: float = 8.0   # … whose planes agree within this angle …
+    merge_max_gap_mm: float = 600.0    # … and whose facing edges are at most this far apart on the plane
 
     def depth_noise_at(self, z_mm: np.ndarray) -> np.ndarray:
         """σ of the depth at ``z_mm``: depth_noise_mm, growing as 1.5 mm·z² (Kinect-like) beyond."""
@@ -125,6 +128,11 @@ class FrameSurfaces:
     step: int
     intrinsics: Intrinsics
     timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n_labels(self) -> int:
+        """One more than the largest surface label (the size of a per-label lookup table)."""
+        return max([s.label for s in self.surfaces], default=0) + 1
 
 
 class RayGrid:
@@ -300,6 +308,8 @@ def extract_surfaces(depth_mm: np.ndarray, intr: Intrinsics, params: Segmentatio
                 params.grow_iterations)
     t2 = time.perf_counter()
     surfaces = describe_surfaces(labels, x, y, z, normals, params)
+    if params.merge_occluded:
+        surfaces = merge_occluded_coplanar(surfaces, labels, z, rays, params)
     t3 = time.perf_counter()
     out = FrameSurfaces(stamp_ns, frame_id, surfaces, labels.astype(np.uint16), params.step, intr)
     out.timings_ms = {"normals": (t1 - t0) * 1e3, "segmentation": (t2 - t1) * 1e3,
@@ -405,3 +415,137 @@ def _sample_lattice(h: int, w: int, every: int = 7) -> np.ndarray:
         rng = np.random.default_rng(12345)
         _LATTICES[key] = np.sort(rng.choice(h * w, size=(h * w) // every, replace=False))
     return _LATTICES[key]
+
+
+def _combine(parts: list[Surface], params: SegmentationParams) -> Surface:
+    """One surface from several pieces of it: exact combined moments, pooled contour and sample."""
+    counts = np.array([float(p.n_px) for p in parts])
+    total = counts.sum()
+    centres = np.array([p.centre_mm for p in parts])
+    mean = (centres * counts[:, None]).sum(0) / total
+    cov = np.zeros((3, 3))
+    for p, c in zip(parts, counts):
+        d = p.centre_mm - mean
+        cov += c * ((p.axes * p.sigmas_mm ** 2) @ p.axes.T + np.outer(d, d))
+    cov /= total
+    vals, vecs = np.linalg.eigh(cov)
+    vals, axes = np.maximum(vals[::-1], 0.0), vecs[:, ::-1].copy()
+    mean_n = (np.array([p.normal for p in parts]) * counts[:, None]).sum(0)
+    if axes[:, 2] @ mean_n < 0:
+        axes[:, 2] = -axes[:, 2]
+    axes[:, 1] = np.cross(axes[:, 2], axes[:, 0])
+    sig = np.sqrt(vals)
+    contour = np.concatenate([p.contour_mm for p in parts])
+    if len(contour) > params.contour_points:
+        contour = contour[:: int(np.ceil(len(contour) / params.contour_points))]
+    sample = np.concatenate([p.sample_mm for p in parts])
+    sample_n = np.concatenate([p.sample_normals for p in parts])
+    if len(sample) > params.samples_per_surface:
+        k = int(np.ceil(len(sample) / params.samples_per_surface))
+        sample, sample_n = sample[::k], sample_n[::k]
+    boxes = np.array([p.bbox_px for p in parts])
+    norm = float(np.linalg.norm(mean_n))
+    return Surface(label=parts[0].label, n_px=int(total), centre_mm=mean, axes=axes, sigmas_mm=sig,
+                   area_mm2=float(np.pi * 4.0 * sig[0] * sig[1]),
+                   normal=mean_n / norm if norm > 0 else axes[:, 2].copy(), contour_mm=contour,
+                   sample_mm=sample, sample_normals=sample_n,
+                   bbox_px=(int(boxes[:, 0].min()), int(boxes[:, 1].min()), int(boxes[:, 2].max()),
+                            int(boxes[:, 3].max())))
+
+
+def merge_occluded_coplanar(surfaces: list[Surface], labels: np.ndarray, z: np.ndarray, rays: RayGrid,
+                            params: SegmentationParams) -> list[Surface]:
+    """Join the pieces of one plane that something in front of it (the arm opening a door, a person)
+    splits (labels relabelled in place).
+
+    Two planar surfaces are one when their planes agree (angle, offsets) and the image line between their
+    nearest contour points crosses only pixels in front of the plane (the occluder), without data, or on
+    the plane itself — never a pixel behind it (a gap between two fronts shows what is behind them).
+    Coplanar pieces that touch (split by an edge band that grew back) are joined too.
+    """
+    n = len(surfaces)
+    if n < 2:
+        return surfaces
+    planar = [i for i, s in enumerate(surfaces) if s.planarity <= 0.2 and s.sigmas_mm[1] > 0]
+    if len(planar) < 2:
+        return surfaces
+    intr = rays.intrinsics
+    step = rays.step
+    h, w = z.shape
+    cos_max = np.cos(np.radians(params.merge_max_angle_deg))
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    pix: dict[int, np.ndarray] = {}
+
+    def contour_px(i: int) -> np.ndarray:
+        if i not in pix:
+            c = surfaces[i].contour_mm
+            zc = np.maximum(c[:, 2], 1.0)
+            pix[i] = np.stack([(intr.fx * c[:, 0] / zc + intr.cx) / step, (intr.fy * c[:, 1] / zc + intr.cy) / step],
+                              axis=1)
+        return pix[i]
+
+    for ia, a in enumerate(planar):
+        sa = surfaces[a]
+        na = sa.axes[:, 2]
+        for b in planar[ia + 1:]:
+            sb = surfaces[b]
+            nb = sb.axes[:, 2]
+            if abs(float(na @ nb)) < cos_max or root(a) == root(b):
+                continue
+            d = sb.centre_mm - sa.centre_mm
+            dist = float(np.linalg.norm(d))
+            z_ref = 0.5 * (sa.centre_mm[2] + sb.centre_mm[2])
+            tol = 4.0 * float(params.depth_noise_at(np.array(z_ref))) + 0.02 * dist
+            if abs(float(na @ d)) > tol or abs(float(nb @ d)) > tol:
+                continue
+            pa, pb = contour_px(a), contour_px(b)
+            if len(pa) == 0 or len(pb) == 0:
+                continue
+            # nearest contour points (image plane, grid pixels)
+            d2 = ((pa[:, None, :] - pb[None, :, :]) ** 2).sum(axis=2)
+            k = int(np.argmin(d2))
+            qa, qb = pa[k // len(pb)], pb[k % len(pb)]
+            ca, cb = sa.contour_mm[k // len(pb)], sb.contour_mm[k % len(pb)]
+            if float(np.linalg.norm(ca - cb)) > params.merge_max_gap_mm:
+                continue
+            steps = int(np.ceil(np.max(np.abs(qb - qa)))) + 1
+            t = np.linspace(0.0, 1.0, max(steps, 2))
+            jj = np.clip(np.round(qa[0] + t * (qb[0] - qa[0])).astype(int), 0, w - 1)
+            ii = np.clip(np.round(qa[1] + t * (qb[1] - qa[1])).astype(int), 0, h - 1)
+            lab = labels[ii, jj]
+            zm = z[ii, jj]
+            # the plane's depth along each pixel's ray
+            n_avg = na if na @ nb >= 0 else -na
+            ray = np.stack([rays.xr[ii, jj], rays.yr[ii, jj], np.ones(len(ii), np.float32)], axis=1)
+            denom = ray @ n_avg
+            z_plane = np.where(np.abs(denom) > 1e-6, float(n_avg @ sa.centre_mm) / np.where(
+                np.abs(denom) > 1e-6, denom, 1.0), 0.0)
+            band = 4.0 * params.depth_noise_at(z_plane) + params.slope_mm(z_plane)
+            own = (lab == sa.label) | (lab == sb.label)
+            behind = (zm > 0) & (zm > z_plane + band) & ~own
+            if behind.sum() <= max(1, 0.05 * len(t)):
+                parent[root(b)] = root(a)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    if all(len(g) == 1 for g in groups.values()):
+        return surfaces
+    lut = np.arange(int(labels.max()) + 1, dtype=labels.dtype)
+    out = []
+    for g in groups.values():
+        if len(g) == 1:
+            out.append(surfaces[g[0]])
+            continue
+        merged = _combine([surfaces[i] for i in g], params)
+        for i in g[1:]:
+            lut[surfaces[i].label] = merged.label
+        out.append(merged)
+    labels[...] = lut[labels]
+    return out

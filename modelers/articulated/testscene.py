@@ -12,7 +12,7 @@ grazing incidence.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -37,6 +37,7 @@ class SceneSpec:
     frames: int = 60
     camera_mm: tuple[float, float, float] = (150.0, -2100.0, 1500.0)
     look_at_mm: tuple[float, float, float] | None = None
+    roll_deg: float = 0.0                                # camera roll about its optical axis (head tilt)
     noise_mm: float = 5.0
     dropout: float = 0.01
     holes: int = 4
@@ -362,6 +363,8 @@ def render_sequence(spec: SceneSpec) -> Sequence:
             phase = 2 * np.pi * i / max(spec.frames, 1)
             cam += spec.head_sway_mm * np.array([np.sin(phase), 0.3 * np.sin(2 * phase), 0.5 * np.cos(phase)])
         r_wc = look_at(cam, target)
+        if spec.roll_deg:
+            r_wc = r_wc @ Rotation.from_euler("z", spec.roll_deg, degrees=True).as_matrix()
         rot, trans = scene.part_pose(float(st))
         shoulder = shoulder0 + 0.5 * (rot @ scene.handle_local + trans - handle0)
         z, obj = scene.render(float(st), r_wc, cam, intr, rng, shoulder)
@@ -375,3 +378,74 @@ def render_sequence(spec: SceneSpec) -> Sequence:
         axis_point = scene.hinge_point + np.array([0.0, -pt / 2, 0.0])
     return Sequence(spec, intr, depth, ids, poses, stamps, states, axis_point, scene.axis_dir.copy(),
                     (pw, pt, ph), {"shoulder0_mm": shoulder0})
+
+
+def _part_corners(spec: SceneSpec, state: float) -> np.ndarray:
+    """World corners of the part's front box at a joint state (visibility checks)."""
+    scene = _Scene(spec)
+    rot, trans = scene.part_pose(state)
+    front = scene.part_local[0]
+    corners = np.array([[x, y, z] for x in (front.lo[0], front.hi[0]) for y in (front.lo[1], front.hi[1])
+                        for z in (front.lo[2], front.hi[2])])
+    return corners @ rot.T + trans
+
+
+def random_spec(seed: int, kind: str | None = None, frames: int | None = None) -> SceneSpec:
+    """A random but plausible opening sequence, reproducible from ``seed``.
+
+    Doors 350–800 mm wide and 400–1800 mm high (cabinets to refrigerators), 18–70 mm thick, hinged left
+    or right, opened 55–110°; drawers 280–800 × 90–350 mm, pulled out 120–450 mm (within their box).
+    The head-mounted camera stands 0–600 mm to either side at eye height 1250–1800 mm, rolled up to
+    ±6°, possibly swaying (poses known), 640×480 or 320×240, far enough back (up to 3.2 m) for the whole
+    part, closed and open, to be in view; 5 mm depth noise, 0.5–2 % dropouts, a few holes.
+    """
+    rng = np.random.default_rng(seed)
+    kind = kind or ("revolute" if rng.random() < 0.55 else "prismatic")
+    if kind == "revolute":
+        pw = float(rng.uniform(350, 800))
+        ph = float(rng.uniform(max(400.0, 0.6 * pw), 1800))
+        pt = float(rng.uniform(18, 70))
+        bottom = float(rng.uniform(60, max(80.0, min(900.0, 1950.0 - ph))))
+        travel = float(rng.uniform(55, 110))
+        body_d = float(rng.uniform(400, 750))
+    else:
+        pw = float(rng.uniform(280, 800))
+        ph = float(rng.uniform(90, 350))
+        pt = float(rng.uniform(15, 40))
+        bottom = float(rng.uniform(150, 1000))
+        body_d = float(rng.uniform(420, 700))
+        box_depth = min(body_d - 80.0, 450.0)
+        travel = float(rng.uniform(120, min(450.0, 0.9 * box_depth)))
+    side = float(rng.uniform(25, 90))
+    offset = float(rng.uniform(-1, 1) * min(side - 25, 40)) if kind == "prismatic" else 0.0
+    body = (pw + 2 * side, body_d, bottom + ph + float(rng.uniform(30, 300)))
+    hinge = "left" if rng.random() < 0.5 else "right"
+    width, height = (640, 480) if rng.random() < 0.7 else (320, 240)
+    spec = SceneSpec(kind=kind, body_size_mm=body, part_size_mm=(pw, pt, ph), part_bottom_mm=bottom,
+                     offset_mm=offset, hinge=hinge, travel=travel,
+                     frames=int(frames if frames is not None else rng.integers(40, 71)),
+                     noise_mm=5.0, dropout=float(rng.uniform(0.005, 0.02)), holes=int(rng.integers(2, 7)),
+                     seed=seed, head_sway_mm=float(rng.uniform(10, 40)) if rng.random() < 0.35 else 0.0,
+                     roll_deg=float(rng.uniform(-6, 6)), width=width, height=height)
+    centre = np.array([offset, 0.0, bottom + ph / 2])
+    opened = _part_corners(spec, travel)
+    closed = _part_corners(spec, 0.0)
+    intr = Intrinsics.default_for(width, height)
+    lateral = float(rng.uniform(-600, 600))
+    eye = float(rng.uniform(1250, 1800))
+    extra = float(rng.uniform(0, 700))
+    mid = 0.5 * (opened.mean(axis=0) + closed.mean(axis=0))
+    target = centre + 0.3 * (mid - centre) + rng.uniform(-60, 60, 3)
+    for dist in np.arange(1100.0, 3201.0, 50.0):
+        cam = np.array([offset + lateral, -(dist + extra), eye])
+        r_wc = look_at(cam, target)
+        if spec.roll_deg:
+            r_wc = r_wc @ Rotation.from_euler("z", spec.roll_deg, degrees=True).as_matrix()
+        pc = (np.vstack([closed, opened]) - cam) @ r_wc
+        u = intr.fx * pc[:, 0] / pc[:, 2] + intr.cx
+        v = intr.fy * pc[:, 1] / pc[:, 2] + intr.cy
+        margin = 0.04 * intr.width
+        if (np.all(pc[:, 2] > 500) and np.all((u > margin) & (u < intr.width - margin))
+                and np.all((v > margin) & (v < intr.height - margin))):
+            break
+    return replace(spec, camera_mm=tuple(float(c) for c in cam), look_at_mm=tuple(float(c) for c in target))
