@@ -41,6 +41,7 @@ from headrig.modelers.articulated.joints import (
 from headrig.modelers.articulated.surface_joint import (
     SurfaceJointFit,
     fit_revolute_surfaces,
+    renumber,
     select_surface_joint,
     visibility_segments,
 )
@@ -247,8 +248,13 @@ def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams) 
         med = np.median(sig, axis=0)
         # the plane must shift or turn — or, for a part sliding within its own plane, the centre must move
         # while the surface keeps its size exactly
-        offsets = np.einsum("ij,ij->i", t.normals, t.centres)
-        turn = float(np.degrees(np.arccos(np.clip(np.min(t.normals @ t.normals[0]), -1, 1))))
+        mean_n = unit(t.normals.mean(0))
+        offsets = t.centres @ mean_n
+        # the normals' spread, a stray observation (an edge the track picked up) aside
+        dev = t.normals @ mean_n
+        kept = t.normals[dev >= np.percentile(dev, 5)]
+        kept = kept[:: max(1, len(kept) // 40)]
+        turn = float(np.degrees(np.arccos(np.clip(np.min(kept @ kept.T), -1, 1))))
         if np.ptp(offsets) <= p.c_motion_mm and turn < p.c_turn_deg:
             size = 4.0 * float(med[0])
             steady = bool(np.all(np.std(sig, axis=0) <= p.max_size_change * np.mean(sig, axis=0)))
@@ -389,7 +395,7 @@ def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u:
         cos = float(unit(t.normals.mean(0)) @ u)
         if abs(cos) > 0.5:
             # the plane's offset: independent of how much of the surface is visible
-            offsets = np.einsum("ij,ij->i", t.normals, t.centres)
+            offsets = t.centres @ unit(t.normals.mean(0))
             return (offsets - offsets[0]) / cos
         return (t.centres - t.centres[0]) @ u
 
@@ -625,13 +631,13 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     for ci in cands[: p.max_reference_candidates]:
         t = tracks[ci]
         c = rect_centres(t, frames)
-        sig = np.array([s.sigmas_mm[:2] for s in t.surfaces])
+        sig = np.array([s.sigmas_mm for s in t.surfaces])
         fit = select_surface_joint(c, t.normals, sig, p.c_turn_deg, p.c_motion_mm)
         verdict = _joint_verdict(fit, t, p)
         if verdict:
             rejected.append(f"track {ci} ({len(t.frames)} frames, {t.f_area / 1e3:.0f}k mm²): {verdict}")
             continue
-        chosen = (ci, c, visibility_segments(sig), fit)
+        chosen = (ci, c, visibility_segments(sig[:, :2]), fit)
         break
     if chosen is None:
         model = ArticulatedModel(False, tracks=tracks, reference=cands[0], tracking=tracking)
@@ -661,7 +667,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         helpers = [t for t in tracks if t.label == MOVABLE and t.index != ref.index and _trusted(t, p)
                    and np.degrees(np.ptp(signed_angle_about(u, t.normals[0], t.normals))) >= 10]
         if helpers:
-            obs = [(centres, ref.normals, ref_segments)]
+            obs = [(centres[inl], ref.normals[inl], renumber(ref_segments[inl]))]
             obs += [(rect_centres(t, frames), t.normals,
                      visibility_segments(np.array([s.sigmas_mm[:2] for s in t.surfaces]))) for t in helpers]
             u2, a2, _groups, _cost = fit_revolute_surfaces(obs, u, a)
@@ -670,7 +676,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
             u, a = u2, a2
     states = _track_states(tracks, ref, n_frames, joint, u, a, ref_states, p)
     if joint == "prismatic":
-        _extend_prismatic_states(frames, ref, states, u, unit(ref.normals[inl].mean(0)), first)
+        _extend_prismatic_states(frames, ref, states, u, unit(ref.normals[inl].mean(0)), inl)
     known = np.flatnonzero(np.isfinite(states))
     # canonical pose: the most closed observed state
     tb = int(known[np.argmin(states[known])])
@@ -678,8 +684,11 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     t2 = time.perf_counter()
 
     # --- key frames over the observed range
+    # (frames where the reference was seen merged with its surroundings are no key frames)
+    untrusted = set(ref.frames[~inl].tolist())
+    keyable = np.array([f for f in known if f not in untrusted]) if len(untrusted) < len(known) else known
     targets = np.linspace(0.0, np.nanmax(rel_states), p.key_frames)
-    key = sorted({int(known[np.argmin(np.abs(rel_states[known] - s))]) for s in targets})
+    key = sorted({int(keyable[np.argmin(np.abs(rel_states[keyable] - s))]) for s in targets})
     movable_ids = {t.index for t in tracks if t.label == MOVABLE}
 
     def labels_in(frame: int, ids: set[int]) -> np.ndarray:
@@ -712,7 +721,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         model.ok = False
         model.reason = "the movable surfaces left too few points in the key frames to build the part box"
         return model
-    sample = ref.frames[:: max(1, len(ref.frames) // 20)]
+    good = ref.frames[inl & np.isfinite(rel_states[ref.frames])]
+    sample = good[:: max(1, len(good) // 20)]
     if joint == "revolute":
         back = Rotation.from_rotvec(-np.outer(rel_states[sample], u)).apply(ref.normals[[ref.at(f) for f in sample]])
     else:
@@ -801,6 +811,18 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         _tick("voxels")
         part_pts = np.concatenate(fine)
         box = _refit_box(box, part_pts)
+        if joint == "revolute":
+            # a door does not reach past its own hinge line: what lies beyond it is the body's face beside
+            # the hinge, which barely moves when turned back about the axis and so passes every motion test
+            tol = max(10.0, 0.015 * float(box.size[0]))
+            for f in list(full_pix):
+                canon, uv = full_pix[f]
+                k = ~_beyond_hinge(canon, a, u, box, tol)
+                full_pix[f] = (canon[k], uv[k])
+            keep = ~_beyond_hinge(part_pts, a, u, box, tol)
+            if keep.sum() >= 50:
+                part_pts = part_pts[keep]
+                box = _refit_box(box, part_pts)
         # the front (the reference surface) outlines the part: whatever moved along beyond it in its
         # plane — a helper's hand and arm, an operator walking round with the door — is not part
         # (its pixels that recur in other key frames: a closed front merged with the body's face
@@ -808,7 +830,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         ref_pts = []
         for f in full_pix:
             j = tracking.matrix[ref.index, f]
-            if j < 0:
+            if j < 0 or f in untrusted:
                 continue
             canon, uv = full_pix[f]
             sel = _grid_labels_at(frames[f], uv) == frames[f].surfaces.surfaces[j].label
@@ -881,55 +903,70 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
 
 
 def _extend_prismatic_states(frames: list[FrameData], ref: Track, states: np.ndarray, u: np.ndarray,
-                             normal: np.ndarray, first: int = 0, max_step_mm: float = 60.0,
+                             normal: np.ndarray, trusted: np.ndarray, max_step_mm: float = 60.0,
                              max_spread_mm: float = 15.0) -> None:
-    """Follow the front back to the frames before its track began (in place).
+    """Follow the front into the frames before and after its trusted observations (in place).
 
     A drawer front nearly flush with the cabinet merges with the cabinet's face while closed, so its
-    track starts only once it stood out. Its interior points, moved along the slide, are projected into
-    each earlier frame; the measured depths there give the front plane's offset, hence the state, frame
-    by frame backwards until the points stop agreeing (occlusion, or the front left them).
+    track starts only once it stood out; a small front pulled far out may end up behind the hand and arm
+    pulling it. Its interior points, moved along the slide, are projected into each earlier (later)
+    frame; the measured depths there give the front plane's offset, hence the state, frame by frame
+    until the points stop agreeing (occlusion, or the front left them). Points something covers (the
+    arm, in front of the plane) are trimmed; most must agree.
     """
     cos = float(normal @ u)
-    if abs(cos) < 0.5:
+    if abs(cos) < 0.5 or not trusted.any():
         return
-    f0 = int(ref.frames[first])
-    s0 = states[f0]
-    if f0 == 0 or not np.isfinite(s0):
-        return
-    pts = frames[f0].to_out(ref.surfaces[first].sample_mm)
-    q = (pts - ref.centres[first]) @ ref.axes[first][:, :2]
-    lim = 0.7 * np.max(np.abs(q), axis=0)
-    pts = pts[np.all(np.abs(q) <= lim, axis=1)]
-    if len(pts) < 20:
-        return
-    s_cur = float(s0)
-    for f in range(f0 - 1, -1, -1):
-        fd = frames[f]
-        intr = fd.surfaces.intrinsics
-        moved = pts + (s_cur - s0) * u
-        cam = transform_points(moved, fd.rotation.T, -fd.rotation.T @ fd.translation)
-        front = cam[:, 2] > 1.0
-        uu = np.round(intr.fx * cam[:, 0] / np.maximum(cam[:, 2], 1.0) + intr.cx).astype(int)
-        vv = np.round(intr.fy * cam[:, 1] / np.maximum(cam[:, 2], 1.0) + intr.cy).astype(int)
-        ok = front & (uu >= 0) & (uu < intr.width) & (vv >= 0) & (vv < intr.height)
-        if ok.sum() < 0.3 * len(pts):
-            break
-        zm = np.asarray(fd.depth_mm[vv[ok], uu[ok]], np.float64)
-        good = (zm > 0) & np.isfinite(zm)
-        if good.sum() < 0.3 * len(pts):
-            break
-        ray = np.stack([(uu[ok][good] - intr.cx) / intr.fx, (vv[ok][good] - intr.cy) / intr.fy,
-                        np.ones(int(good.sum()))], axis=1) * zm[good][:, None]
-        seen = fd.to_out(ray)
-        d = project_on(seen - moved[ok][good], normal)
-        med = float(np.median(d))
-        spread = float(1.4826 * np.median(np.abs(d - med)))
-        step = med / cos
-        if spread > max_spread_mm or abs(step) > max_step_mm:
-            break
-        s_cur += step
-        states[f] = s_cur
+    for obs, direction in ((int(np.argmax(trusted)), -1), (len(trusted) - 1 - int(np.argmax(trusted[::-1])), 1)):
+        f0 = int(ref.frames[obs])
+        s0 = states[f0]
+        if not np.isfinite(s0):
+            continue
+        pts = frames[f0].to_out(ref.surfaces[obs].sample_mm)
+        q = (pts - ref.centres[obs]) @ ref.axes[obs][:, :2]
+        lim = 0.7 * np.max(np.abs(q), axis=0)
+        pts = pts[np.all(np.abs(q) <= lim, axis=1)]
+        if len(pts) < 20:
+            continue
+        s_cur = float(s0)
+        for f in range(f0 + direction, -1 if direction < 0 else len(frames), direction):
+            fd = frames[f]
+            intr = fd.surfaces.intrinsics
+            moved = pts + (s_cur - s0) * u
+            cam = transform_points(moved, fd.rotation.T, -fd.rotation.T @ fd.translation)
+            front = cam[:, 2] > 1.0
+            uu = np.round(intr.fx * cam[:, 0] / np.maximum(cam[:, 2], 1.0) + intr.cx).astype(int)
+            vv = np.round(intr.fy * cam[:, 1] / np.maximum(cam[:, 2], 1.0) + intr.cy).astype(int)
+            ok = front & (uu >= 0) & (uu < intr.width) & (vv >= 0) & (vv < intr.height)
+            if ok.sum() < 0.3 * len(pts):
+                break
+            zm = np.asarray(fd.depth_mm[vv[ok], uu[ok]], np.float64)
+            good = (zm > 0) & np.isfinite(zm)
+            if good.sum() < 0.3 * len(pts):
+                break
+            ray = np.stack([(uu[ok][good] - intr.cx) / intr.fx, (vv[ok][good] - intr.cy) / intr.fy,
+                            np.ones(int(good.sum()))], axis=1) * zm[good][:, None]
+            seen = fd.to_out(ray)
+            d = project_on(seen - moved[ok][good], normal)
+            med = float(np.median(d))
+            near = np.abs(d - med) <= 2 * max_spread_mm
+            if near.sum() < 0.3 * len(pts):
+                break
+            med = float(np.median(d[near]))
+            spread = float(1.4826 * np.median(np.abs(d[near] - med)))
+            step = med / cos
+            if spread > max_spread_mm or abs(step) > max_step_mm:
+                break
+            s_cur += step
+            states[f] = s_cur
+
+
+def _beyond_hinge(pts: np.ndarray, a: np.ndarray, u: np.ndarray, box: Box, tol: float) -> np.ndarray:
+    """Points more than ``tol`` past the hinge line (a, u), on the side away from the part's centre."""
+    across = box.axes[:, 0] - (box.axes[:, 0] @ u) * u
+    across = unit(across)
+    side = 1.0 if float((box.centre - a) @ across) >= 0 else -1.0
+    return side * project_on(pts - a, across) < -tol
 
 
 def _grid_labels_at(fd: FrameData, uv: np.ndarray) -> np.ndarray:

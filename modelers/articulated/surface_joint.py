@@ -39,6 +39,14 @@ FLOOR_PLANE_MM = 2.0
 FLOOR_CENTRE_MM = 4.0
 
 
+def renumber(segments: np.ndarray) -> np.ndarray:
+    """Segment indices renumbered 0..S-1 in order of appearance (-1 stays)."""
+    seg = np.asarray(segments, int)
+    kept = np.unique(seg[seg >= 0])
+    lut = {int(k): i for i, k in enumerate(kept)}
+    return np.array([lut.get(int(k), -1) for k in seg], int)
+
+
 def visibility_segments(sigmas: np.ndarray, jump: float = 0.06, drift: float = 0.12, min_len: int = 3
                         ) -> np.ndarray:
     """Per observation, the index of its visibility segment (-1: in a segment shorter than ``min_len``).
@@ -60,10 +68,7 @@ def visibility_segments(sigmas: np.ndarray, jump: float = 0.06, drift: float = 0
         seg[i] = cur
     counts = np.bincount(seg)
     seg[counts[seg] < min_len] = -1
-    # renumber the kept segments 0..S-1
-    kept = np.unique(seg[seg >= 0])
-    remap = {int(k): i for i, k in enumerate(kept)}
-    return np.array([remap.get(int(k), -1) for k in seg])
+    return renumber(seg)
 
 
 @dataclass(slots=True)
@@ -294,14 +299,51 @@ def _perp(v: np.ndarray, d: np.ndarray) -> np.ndarray:
     return v - np.outer(v @ d, d)
 
 
+def thick_observations(sigmas: np.ndarray) -> np.ndarray:
+    """Observations much thicker (σ3, across the plane) than the surface usually is: its region merged
+    with a parallel plane nearby (a closed door front with the cabinet's face around it), which tilts and
+    shifts the fitted plane."""
+    s3 = np.asarray(sigmas, np.float64)[:, 2]
+    med = float(np.median(s3))
+    return s3 > max(1.6 * med, med + 2.0)
+
+
 def select_surface_joint(centres: np.ndarray, normals: np.ndarray, sigmas: np.ndarray,
                          min_turn_deg: float = 20.0, min_travel_mm: float = 40.0) -> SurfaceJointFit:
     """Rigid, prismatic or revolute for one planar surface track, by BIC (see the module docstring).
 
-    ``centres`` (mm), ``normals`` (unit, sign-consistent) and ``sigmas`` (in-plane ellipse axes, for the
-    visibility segments), one row per observation. Directions are signed so that the motion away from the
-    first observation is positive.
+    ``centres`` (mm), ``normals`` (unit, sign-consistent) and ``sigmas`` (n×3 ellipsoid axes: the in-plane
+    ones give the visibility segments, the third the thickness), one row per observation. Observations
+    much thicker than the surface usually is are left out of the fit and not trusted. Directions are
+    signed so that the motion away from the first trusted observation is positive.
     """
+    c = np.asarray(centres, np.float64)
+    nrm = np.asarray(normals, np.float64)
+    sig = np.asarray(sigmas, np.float64)
+    thin = ~thick_observations(sig)
+    if thin.all() or thin.sum() < 4:
+        return _select(c, nrm, sig[:, :2], min_turn_deg, min_travel_mm)
+    fit = _select(c[thin], nrm[thin], sig[thin, :2], min_turn_deg, min_travel_mm)
+    # the states of every observation from the fitted joint; the thick ones are not trusted
+    inl = np.zeros(len(c), bool)
+    inl[thin] = fit.inliers
+    first = int(np.argmax(inl)) if inl.any() else 0
+    if fit.joint == "revolute":
+        states = signed_angle_about(fit.axis_dir, nrm[first], nrm)
+    elif fit.joint == "prismatic":
+        mean_n = unit(nrm[thin].mean(0))
+        offsets = c @ mean_n
+        cos = float(mean_n @ fit.axis_dir)
+        states = (offsets - offsets[first]) / cos if abs(cos) > 0.5 else (c - c[first]) @ fit.axis_dir
+    else:
+        states = np.zeros(len(c))
+    fit.states = states
+    fit.inliers = inl
+    return fit
+
+
+def _select(centres: np.ndarray, normals: np.ndarray, sigmas: np.ndarray, min_turn_deg: float,
+            min_travel_mm: float) -> SurfaceJointFit:
     c = np.asarray(centres, np.float64)
     nrm = np.asarray(normals, np.float64)
     n = len(c)
@@ -310,8 +352,11 @@ def select_surface_joint(centres: np.ndarray, normals: np.ndarray, sigmas: np.nd
     seg = visibility_segments(sigmas)
     n_seg = int(seg.max()) + 1 if np.any(seg >= 0) else 0
     log_n = float(np.log(n))
-    offsets = np.einsum("ij,ij->i", nrm, c)
     mean_n = unit(nrm.mean(0))
+    # the plane's position along the mean normal at the visible centre: independent of where on the plane
+    # the centre is, and of a fraction of a degree of normal noise (n_i · c would pick that up times the
+    # distance from the origin)
+    offsets = c @ mean_n
     dev = nrm - mean_n                               # ≈ angle vector (rad) for small deviations
     cen = _per_segment_centred(c, seg)
     bic: dict[str, float] = {}
@@ -382,6 +427,10 @@ def select_surface_joint(centres: np.ndarray, normals: np.ndarray, sigmas: np.nd
         g_n, g_p = groups["normal"], groups["plane_mm"]
         inl = (np.abs(g_n - np.median(g_n)) <= max(np.sin(np.radians(3.0)), 4.0 * _robust_spread(g_n))) & (
             np.abs(g_p - np.median(g_p)) <= max(8.0, 4.0 * _robust_spread(g_p)))
+        if 4 <= inl.sum() < n:
+            # fitted again without them
+            u, a, groups, _cost = fit_revolute_surfaces([(c[inl], nrm[inl], renumber(seg[inl]))], u, a)
+            g_n, g_p = groups["normal"], groups["plane_mm"]
         first = int(np.argmax(inl)) if inl.any() else 0
         theta = signed_angle_about(u, nrm[first], nrm)
         if theta[inl][np.argmax(np.abs(theta[inl]))] < 0:
