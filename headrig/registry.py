@@ -41,6 +41,7 @@ COMMANDS: dict[str, str] = {
     "calibrate": "headrig.cli.calibrate",
     "simulate": "headrig.sim.cli_simulate",
     "demo": "headrig.sim.cli_demo",
+    "eval": "headrig.cli.eval",
 }
 
 #: ``headrig decode FORMAT`` -> callable(path, as_json: bool, out) -> int
@@ -61,11 +62,17 @@ BENCHES: dict[str, str] = {
     "stereo": "headrig.benchmarks.stereo:run",
     "sim": "headrig.sim.bench:run",
     "articulated": "headrig.benchmarks.articulated:run",
+    "vo": "headrig.benchmarks.vo:run",
+    "modelers_cloud": "headrig.benchmarks.modelers_cloud:run",
 }
 
 #: mode name -> Modeler class (see headrig.modeling)
 MODELERS: dict[str, str] = {
     "articulated": "headrig.modelers.articulated:ArticulatedModeler",
+    "chair": "headrig.modelers.chair:ChairModeler",
+    "furniture": "headrig.modelers.furniture:FurnitureModeler",
+    "box": "headrig.modelers.box:BoxModeler",
+    "cylinder": "headrig.modelers.cylinder:CylinderModeler",
 }
 
 #: offline processing stages `headrig replay` (and batch, simulate) can run before the modelers, in this
@@ -74,12 +81,14 @@ MODELERS: dict[str, str] = {
 REPLAY_STAGES: dict[str, str] = {
     "modes": "headrig.modes",
     "ground_truth_poses": "headrig.sim.gt_poses",
+    "vo": "headrig.odometry",
 }
 
 #: stages the daemon (`headrig run`) runs live on the bus: name -> callable(rig: RigConfig) returning
 #: None (not configured) or (stage, input message types); each runs as a headrig.pipeline.BusStage.
 LIVE_STAGES: dict[str, str] = {
     "modes": "headrig.modes:live_stage",
+    "vo": "headrig.odometry:live_stage",
 }
 
 _GROUPS = {
