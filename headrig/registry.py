@@ -62,6 +62,7 @@ BENCHES: dict[str, str] = {
     "stereo": "headrig.benchmarks.stereo:run",
     "sim": "headrig.sim.bench:run",
     "articulated": "headrig.benchmarks.articulated:run",
+    "articulated-accuracy": "headrig.benchmarks.articulated_accuracy:run",
     "vo": "headrig.benchmarks.vo:run",
     "modelers_cloud": "headrig.benchmarks.modelers_cloud:run",
 }

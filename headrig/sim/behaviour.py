@@ -548,7 +548,13 @@ class SessionBuilder:
         else:
             spot = np.array(self.free_spot(tuple(front[:2] + outward[:2] * dist)))
         target = tuple(front + outward * (sweep * 0.3))
-        yaw0, pitch0 = aim(spot[0], spot[1], self.eye, target)
+        yaw0, _ = aim(spot[0], spot[1], self.eye, target)
+        # pitch to the middle of the part's vertical angular span (not its mid-height: the span above and
+        # below the eye differ, and aiming at the mid-height cut a tall door's top off the image)
+        d_front = max(float(np.hypot(*(front[:2] - spot[:2]))), 1.0)
+        above = math.atan((a.part_bottom_mm + ph - eye_d) / d_front)
+        below = math.atan((a.part_bottom_mm - eye_d) / d_front)
+        pitch0 = -math.degrees((above + below) / 2)
         self.goto((float(spot[0]), float(spot[1])), yaw0, pitch0)
         start = self.begin("articulated")
         self.ms.hold(1.5)

@@ -275,6 +275,9 @@ def _joint_verdict(fit: SurfaceJointFit, t: Track, p: ModelingParams) -> str:
     if fit.joint == "rigid":
         return (f"it moved as no joint (turned {fit.sweep_deg:.0f}°, travelled {fit.travel_mm:.0f} mm: the best "
                 "model is rigid, i.e. its motion is what visibility changes explain)")
+    n_trusted = int(np.count_nonzero(fit.inliers))
+    if n_trusted < max(4, p.c_time_frames // 2):
+        return f"only {n_trusted} of its {len(t.frames)} observations fit the {fit.joint} joint"
     size = 4.0 * float(np.median([s.sigmas_mm[0] for s in t.surfaces]))
     tol = max(p.max_joint_rms_mm, p.max_joint_rms_rel * size)
     res = fit.residual_p75
@@ -490,9 +493,61 @@ def _extent_sample(points: np.ndarray, cap: int = 40_000) -> np.ndarray:
     return points if len(points) <= cap else points[:: int(np.ceil(len(points) / cap))]
 
 
+EDGE_DENSITY = 0.5        # an end is where the density falls to this share of the level inside …
+SHELF_DENSITY = 0.25      # … unless it stays above this share …
+SHELF_BINS = 3            # … for this many bins on
+
+
+def _density_extent(q: np.ndarray, bin_mm: float = 4.0, reach_mm: float = 60.0) -> tuple[float, float]:
+    """Ends of a 1-D point distribution where its density falls to half the level just inside them.
+
+    The outer percentiles of :func:`_robust_extent` land inside the true ends when the density thins
+    towards them (pixels lost in the edge band, holes at a depth jump, perspective); a stray point
+    outside does not move a half-density crossing.
+    """
+    lo0, hi0 = _robust_extent(q)
+    span = hi0 - lo0
+    if span < 8 * bin_mm or len(q) < 200 or EDGE_DENSITY <= 0:
+        return lo0, hi0
+    inner = min(reach_mm, 0.25 * span)
+    edges = np.arange(lo0 - reach_mm, hi0 + reach_mm + bin_mm, bin_mm)
+    counts = np.histogram(q, bins=edges)[0].astype(np.float64)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    out = []
+    for sign, end in ((-1.0, lo0), (1.0, hi0)):
+        depth_in = sign * (end - centres)                    # > 0 inside the end
+        level = float(np.median(counts[(depth_in >= 2 * bin_mm) & (depth_in <= inner)]))
+        if level <= 0:
+            out.append(end)
+            continue
+        order = [int(i) for i in np.argsort(-depth_in) if depth_in[i] <= inner]   # from inside outwards
+        pos = end
+        for k, i in enumerate(order):
+            if counts[i] >= EDGE_DENSITY * level:
+                continue
+            # interpolate the crossing between this bin and the previous (inner) one
+            prev = i - int(sign)
+            c_in = counts[prev] if 0 <= prev < len(counts) else level
+            frac = (c_in - EDGE_DENSITY * level) / max(c_in - counts[i], 1e-9)
+            pos = centres[prev] + sign * bin_mm * float(np.clip(frac, 0.0, 1.0))
+            # a shelf of lower density beyond it (a strip of the part that only some views saw) is part
+            # too when it runs on for a few bins; a noise tail falls off at once
+            run = 0
+            for j in order[k:]:
+                if counts[j] < SHELF_DENSITY * level:
+                    break
+                run += 1
+            if run >= SHELF_BINS:
+                pos = centres[order[k + run - 1]] + sign * 0.5 * bin_mm
+            break
+        out.append(float(pos))
+    return out[0], out[1]
+
+
 def _refit_box(box: Box, points: np.ndarray) -> Box:
     q = transform_points(_extent_sample(points), box.axes.T)
-    lo_hi = np.array([_robust_extent(q[:, k]) for k in range(3)])
+    # in the front's plane (width, height) the half-density ends; across it (thickness) the percentiles
+    lo_hi = np.array([_density_extent(q[:, 0]), _robust_extent(q[:, 1]), _density_extent(q[:, 2])])
     return Box(box.axes @ lo_hi.mean(axis=1), box.axes, lo_hi[:, 1] - lo_hi[:, 0])
 
 
@@ -522,7 +577,13 @@ def _full_res_points(fd: FrameData, box_out: Box, margin: float | np.ndarray,
         lab = fd.surfaces.labels
         gy = np.minimum((np.arange(y0, y1) + step // 2) // step, lab.shape[0] - 1)
         gx = np.minimum((np.arange(x0, x1) + step // 2) // step, lab.shape[1] - 1)
-        ok &= ~excluded[lab[np.ix_(gy, gx)]]
+        sub = lab[gy[0]: gy[-1] + 1, gx[0]: gx[-1] + 1]
+        part = ~excluded[sub]
+        # the unlabelled edge band right next to the part: its outermost pixels (the box keeps those that
+        # lie on the far side of a depth jump out)
+        near = cv2.dilate(part.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        allowed = part | (near & (sub == 0))
+        ok &= allowed[gy - gy[0]][:, gx - gx[0]]
     vv, uu = np.nonzero(ok)
     zz = z[vv, uu]
     uu = uu + x0
@@ -688,7 +749,20 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     untrusted = set(ref.frames[~inl].tolist())
     keyable = np.array([f for f in known if f not in untrusted]) if len(untrusted) < len(known) else known
     targets = np.linspace(0.0, np.nanmax(rel_states), p.key_frames)
-    key = sorted({int(keyable[np.argmin(np.abs(rel_states[keyable] - s))]) for s in targets})
+    # near each target state, the frame that shows most of the front (a helper or an arm covers part of
+    # it in some frames; what one key frame misses another should show)
+    seen_px = np.zeros(n_frames)
+    seen_px[ref.frames[inl]] = [s.n_px for s, ok in zip(ref.surfaces, inl) if ok]
+    half_gap = 0.5 * float(np.nanmax(rel_states)) / max(p.key_frames - 1, 1)
+    key_set = set()
+    for s in targets:
+        gap = np.abs(rel_states[keyable] - s)
+        near = keyable[gap <= max(half_gap, float(gap.min()))]
+        key_set.add(int(near[np.argmax(seen_px[near])]))
+    key = sorted(key_set)
+    # and the two frames that show most of it, so that their pixels recur in another key frame
+    best_views = [int(f) for f in keyable[np.argsort(-seen_px[keyable])[:2]] if seen_px[f] > 0]
+    key = sorted(set(key) | set(best_views))
     movable_ids = {t.index for t in tracks if t.label == MOVABLE}
 
     def labels_in(frame: int, ids: set[int]) -> np.ndarray:
@@ -778,7 +852,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     # --- full-resolution extents from six of the key frames, spread over the range (the mesh's among them)
     mesh_frames = [key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, p.mesh_key_frames).round())]
     fine_keys = sorted({key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, p.fine_key_frames).round())}
-                       | set(mesh_frames))
+                       | set(mesh_frames) | set(best_views))
     fine = []
     full_pix: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for f in fine_keys:

@@ -71,6 +71,7 @@ class ArticulatedModeler(Modeler):
             if key in opts:
                 seg = replace(seg, **{key: type(getattr(seg, key))(opts[key])})
         self.segmentation = seg
+        self._fixed_step = "step" in opts
         self.matching = MatchParams()
         mp = ModelingParams()
         if "revolute_method" in opts:
@@ -132,15 +133,24 @@ class ArticulatedModeler(Modeler):
             self._bad_frames.append(f"seq {msg.seq}: depth image of shape {depth_mm.shape} is not an image")
             return
         intr, _ = self.intrinsics_for(msg)
-        if self._rays is None or self._rays.intrinsics != intr or self._rays.step != self.segmentation.step:
-            self._rays = RayGrid(intr, self.segmentation.step)
-        fs = extract_surfaces(depth_mm, intr, self.segmentation, self._rays, msg.stamp_ns, msg.frame_id)
+        seg = self._segmentation_for(depth_mm.shape[1])
+        if self._rays is None or self._rays.intrinsics != intr or self._rays.step != seg.step:
+            self._rays = RayGrid(intr, seg.step)
+        fs = extract_surfaces(depth_mm, intr, seg, self._rays, msg.stamp_ns, msg.frame_id)
         keep = msg.depth if msg.encoding == "16UC1" else np.nan_to_num(depth_mm, nan=0.0)
         self._frames.append((fs, keep, self._seen - 1))
         if len(self._frames) > self.max_frames:
             # a long sequence: keep every other frame from now on (tracking tolerates the larger steps)
             self._frames = self._frames[::2]
             self._keep_every *= 2
+
+    def _segmentation_for(self, width: int) -> SegmentationParams:
+        """Segmentation parameters for an image ``width`` pixels wide: the grid keeps about 320 columns
+        (step 2 at 640×480, every pixel at 320×240) unless the ``step`` option fixes it, and pixel sizes
+        (patches, smallest surface) stay those of a 640-wide image of the same field of view."""
+        seg = self.segmentation
+        step = seg.step if self._fixed_step else max(1, int(round(width / 320)))
+        return replace(seg, step=step, pixel_scale=640.0 / max(width, 1))
 
     # ------------------------------------------------------------------ output
 

@@ -66,17 +66,23 @@ class SegmentationParams:
     """Thresholds of the region growing (equation 1) and of what counts as a surface."""
 
     step: int = 2                      # process every step-th pixel
+    pixel_scale: float = 1.0           # 640 / image width: pixel sizes below are in 640-wide pixels
     patch_px: int = 4                  # n = m = 4: triangle patch size in image pixels
     smooth_px: int = 4                 # normals smoothed over neighbours within ±4 image pixels
     depth_noise_mm: float = 5.0        # σ of the depth noise (at least; 1.5 mm·z² beyond 1.8 m)
     angle_threshold_deg: float = 20.0  # normals n = m = 4 px apart differing more than this break
-    min_region_px: int = 600           # smallest surface, in image pixels (divided by step²)
+    min_region_px: int = 600           # smallest surface, in (640-wide) image pixels
     grow_iterations: int = 6           # grid steps the regions grow back over the edge band
     samples_per_surface: int = 256     # points (+ normals) kept per surface for modelling
     contour_points: int = 240          # contour points kept per surface
     merge_occluded: bool = True        # join coplanar pieces of one surface split by an occluder (an arm)
     merge_max_angle_deg: float = 8.0   # … whose planes agree within this angle …
     merge_max_gap_mm: float = 600.0    # … and whose facing edges are at most this far apart on the plane
+
+    @property
+    def ref_step(self) -> float:
+        """The grid spacing in pixels of a 640-wide image of the same field of view."""
+        return self.step * self.pixel_scale
 
     def depth_noise_at(self, z_mm: np.ndarray) -> np.ndarray:
         """σ of the depth at ``z_mm``: depth_noise_mm, growing as 1.5 mm·z² (Kinect-like) beyond."""
@@ -85,7 +91,7 @@ class SegmentationParams:
 
     def slope_mm(self, z_mm: np.ndarray) -> np.ndarray:
         """Depth step of a surface seen at 60° incidence over one grid spacing."""
-        return self.step * z_mm / DEFAULT_FOCAL_640 * 1.7320508
+        return self.ref_step * z_mm / DEFAULT_FOCAL_640 * 1.7320508
 
     def depth_threshold_mm(self, z_mm: np.ndarray) -> np.ndarray:
         """Largest depth step between neighbouring grid pixels of one surface at depth ``z_mm``:
@@ -169,8 +175,8 @@ def compute_normals(x: np.ndarray, y: np.ndarray, z: np.ndarray, params: Segment
     pixels, i.e. the two triangle patches of n = m = 4 around the pixel) are dropped where they span
     a missing pixel or a depth jump, box-averaged over ±smooth_px, and crossed.
     """
-    s = max(1, params.patch_px // params.step)
-    k = 2 * max(1, params.smooth_px // params.step) + 1
+    s = max(1, int(params.patch_px / params.ref_step))
+    k = 2 * max(1, int(params.smooth_px / params.ref_step)) + 1
     valid = (z > 0).astype(np.float32)
     h, w = z.shape
     vx = np.zeros_like(valid)
@@ -221,7 +227,7 @@ def edge_mask(z: np.ndarray, normals: np.ndarray, params: SegmentationParams,
     edges[1:] |= jump & (dz > 0)
     edges[:-1] |= jump & (dz <= 0)
     # normals n = m = patch_px apart: the midpoint breaks when they differ by more than the threshold
-    s = max(1, params.patch_px // params.step)
+    s = max(1, int(params.patch_px / params.ref_step))
     cos_thr = np.float32(np.cos(np.radians(params.angle_threshold_deg)))
     dot = np.einsum("ijk,ijk->ij", normals[:, 2 * s:], normals[:, :-2 * s])
     edges[:, s:-s] |= dot < cos_thr
@@ -298,7 +304,7 @@ def extract_surfaces(depth_mm: np.ndarray, intr: Intrinsics, params: Segmentatio
     edges = edge_mask(z, normals, params, jump)
     n_lab, labels, stats, _ = cv2.connectedComponentsWithStats((~edges).view(np.uint8), connectivity=4,
                                                                ltype=cv2.CV_32S)
-    min_px = max(8, params.min_region_px // (params.step * params.step))
+    min_px = max(8, int(params.min_region_px / (params.ref_step * params.ref_step)))
     keep = stats[:, cv2.CC_STAT_AREA] >= min_px
     keep[0] = False
     remap = np.zeros(n_lab, np.int32)
