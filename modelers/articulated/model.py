@@ -893,9 +893,9 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
                 canon, uv = full_pix[f]
                 k = ~_beyond_hinge(canon, a, u, box, tol)
                 full_pix[f] = (canon[k], uv[k])
-            keep = ~_beyond_hinge(part_pts, a, u, box, tol)
-            if keep.sum() >= 50:
-                part_pts = part_pts[keep]
+            inside_hinge = ~_beyond_hinge(part_pts, a, u, box, tol)
+            if inside_hinge.sum() >= 50:
+                part_pts = part_pts[inside_hinge]
                 box = _refit_box(box, part_pts)
         # the front (the reference surface) outlines the part: whatever moved along beyond it in its
         # plane — a helper's hand and arm, an operator walking round with the door — is not part

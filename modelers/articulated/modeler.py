@@ -149,7 +149,7 @@ class ArticulatedModeler(Modeler):
         (step 2 at 640×480, every pixel at 320×240) unless the ``step`` option fixes it, and pixel sizes
         (patches, smallest surface) stay those of a 640-wide image of the same field of view."""
         seg = self.segmentation
-        step = seg.step if self._fixed_step else max(1, int(round(width / 320)))
+        step = seg.step if self._fixed_step else max(1, round(width / 320))
         return replace(seg, step=step, pixel_scale=640.0 / max(width, 1))
 
     # ------------------------------------------------------------------ output

@@ -150,7 +150,7 @@ def _plane_axis_point(obs: list[_Obs], u: np.ndarray, base: np.ndarray) -> np.nd
     if sv[-1] < 1e-3 * sv[0]:
         return None
     w = np.ones(len(b))
-    sol = np.zeros(m.shape[1])
+    sol: np.ndarray = np.zeros(m.shape[1])
     for _ in range(5):
         sol = np.linalg.lstsq(m * w[:, None], b * w, rcond=None)[0]
         r = m @ sol - b

@@ -448,4 +448,5 @@ def random_spec(seed: int, kind: str | None = None, frames: int | None = None) -
         if (np.all(pc[:, 2] > 500) and np.all((u > margin) & (u < intr.width - margin))
                 and np.all((v > margin) & (v < intr.height - margin))):
             break
-    return replace(spec, camera_mm=tuple(float(c) for c in cam), look_at_mm=tuple(float(c) for c in target))
+    return replace(spec, camera_mm=(float(cam[0]), float(cam[1]), float(cam[2])),
+                   look_at_mm=(float(target[0]), float(target[1]), float(target[2])))
