@@ -230,7 +230,19 @@ def build_tracks(frames: list[FrameData], tracking: TrackingResult) -> list[Trac
     return tracks
 
 
-def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams) -> list[int]:
+def _mostly_cut_by_the_image_border(t: Track, image_wh: tuple[int, int] | None, margin_px: int = 3) -> bool:
+    """Whether the surface reaches the image border in most of its observations (its visible extent,
+    hence its centre, is set by the field of view: a floor or a wall the camera pans over)."""
+    if image_wh is None:
+        return False
+    w, h = image_wh
+    cut = [s.bbox_px[0] <= margin_px or s.bbox_px[1] <= margin_px or s.bbox_px[2] >= w - 1 - margin_px
+           or s.bbox_px[3] >= h - 1 - margin_px for s in t.surfaces]
+    return float(np.mean(cut)) > 0.5
+
+
+def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams,
+                         image_wh: tuple[int, int] | None = None) -> list[int]:
     """Tracks that qualify as the paper's reference surface (equation 2), best first.
 
     Besides C_time, C_area and C_motion: planar, and its *plane* must shift or turn — a static surface that
@@ -260,8 +272,14 @@ def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams) 
             steady = bool(np.all(np.std(sig, axis=0) <= p.max_size_change * np.mean(sig, axis=0)))
             if not (steady and t.f_motion > max(p.c_motion_mm, p.c_motion_rel * size)):
                 continue
-        scored.append((float(t.areas.sum()), t.index))
-    return [i for _, i in sorted(scored, reverse=True)]
+            if _mostly_cut_by_the_image_border(t, image_wh):
+                continue
+        # a surface the image border cuts in most frames (the floor, a wall the camera pans over) comes
+        # after those seen whole: its centre and, with a slightly tilted fitted normal, its plane offset
+        # wander with the view
+        whole = not _mostly_cut_by_the_image_border(t, image_wh)
+        scored.append((whole, float(t.areas.sum()), t.index))
+    return [i for *_, i in sorted(scored, reverse=True)]
 
 
 def select_reference(tracks: list[Track], n_frames: int, p: ModelingParams) -> int:
@@ -678,7 +696,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     rng = np.random.default_rng(seed)
     n_frames = len(frames)
     tracks = build_tracks(frames, tracking)
-    cands = reference_candidates(tracks, n_frames, p)
+    intr0 = frames[0].surfaces.intrinsics
+    cands = reference_candidates(tracks, n_frames, p, (intr0.width, intr0.height))
     if not cands:
         return ArticulatedModel(False, f"no surface was seen moving for long enough: {len(tracks)} surface "
                                 f"tracks over {n_frames} frames, none larger than {p.c_area_mm2:.0f} mm², "
@@ -759,6 +778,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         gap = np.abs(rel_states[keyable] - s)
         near = keyable[gap <= max(half_gap, float(gap.min()))]
         key_set.add(int(near[np.argmax(seen_px[near])]))
+    if tb in set(keyable.tolist()):
+        key_set.add(tb)               # the front as seen closed (the canonical pose) is always a key frame
     key = sorted(key_set)
     # and the two frames that show most of it, so that their pixels recur in another key frame
     best_views = [int(f) for f in keyable[np.argsort(-seen_px[keyable])[:2]] if seen_px[f] > 0]

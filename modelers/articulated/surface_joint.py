@@ -404,8 +404,12 @@ def _select(centres: np.ndarray, normals: np.ndarray, sigmas: np.ndarray, min_tu
             d, states = -d, -states
         # the state of an observation outside a visibility segment (a front merging with the cabinet's
         # face, a mis-associated strip) or whose normal strays is not trusted
+        # (a state from the plane's offset does not depend on how much of the front is visible, so an
+        # arm covering a changing share of it does not make it untrusted; one from the centres does)
         dev_deg = np.degrees(np.linalg.norm(dev, axis=1))
-        inl = (seg >= 0) & (dev_deg <= max(3.0, 3.0 * float(np.median(dev_deg))))
+        inl = dev_deg <= max(3.0, 3.0 * float(np.median(dev_deg)))
+        if abs(cos) <= 0.5:
+            inl &= seg >= 0
         if inl.any():
             states = states - states[np.argmax(inl)]
         fit = SurfaceJointFit("prismatic", d, c[0].copy(), states, {
