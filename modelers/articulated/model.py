@@ -250,7 +250,7 @@ def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams,
     (a sliding door) is accepted only when it keeps its size exactly while its centre moves.
     """
     need = max(p.c_time_frames, int(p.c_time_fraction * n_frames))
-    scored: list[tuple[float, int]] = []
+    scored: list[tuple[bool, float, int]] = []
     for t in tracks:
         if len(t.frames) <= need or t.f_area <= p.c_area_mm2 or t.f_motion <= p.c_motion_mm:
             continue
