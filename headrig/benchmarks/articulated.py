@@ -55,7 +55,7 @@ def run(argv: list[str]) -> dict[str, Any]:
 
     parser = argparse.ArgumentParser(prog="headrig bench articulated")
     parser.add_argument("--frames", type=int, default=98)
-    parser.add_argument("--repeats", type=int, default=3, help="repeats of the modelling step")
+    parser.add_argument("--repeats", type=int, default=5, help="repeats of the modelling step")
     parser.add_argument("--kind", choices=("revolute", "prismatic"), default="revolute")
     parser.add_argument("--json", action="store_true", help="accepted for symmetry; the result is JSON")
     args = parser.parse_args(argv)
@@ -67,11 +67,12 @@ def run(argv: list[str]) -> dict[str, Any]:
     seq = render_sequence(spec)
     seg = SegmentationParams()
     rays = RayGrid(seq.intrinsics, seg.step)
-    grow_ms, surfaces = [], []
+    grow_ms, grow_cpu_ms, surfaces = [], [], []
     for depth, stamp in zip(seq.depth_mm, seq.stamps_ns):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fs = extract_surfaces(depth, seq.intrinsics, seg, rays, stamp, "camera_depth")
         grow_ms.append((time.perf_counter() - t0) * 1e3)
+        grow_cpu_ms.append((time.process_time() - c0) * 1e3)
         surfaces.append(fs)
     full = SegmentationParams(step=1)
     full_rays = RayGrid(seq.intrinsics, 1)
@@ -96,23 +97,30 @@ def run(argv: list[str]) -> dict[str, Any]:
     tracking = track_frames(frames, match)
     tracking_s = time.perf_counter() - t0
     params = ModelingParams()
-    model_s = []
+    model_s, model_cpu_s = [], []
     model = None
     for _ in range(max(1, args.repeats)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         model = model_part(frames, tracking, params, np.array([0.0, 0.0, 1.0]))
         model_s.append(time.perf_counter() - t0)
+        model_cpu_s.append(time.process_time() - c0)
     assert model is not None
     out: dict[str, Any] = {
         "frames": len(frames),
         "image": f"{seq.intrinsics.width}x{seq.intrinsics.height}",
         "region_growing_ms": round(statistics.median(grow_ms), 2),
         "region_growing_p90_ms": round(float(np.percentile(grow_ms, 90)), 2),
+        "region_growing_cpu_ms": round(statistics.median(grow_cpu_ms), 2),   # all threads' CPU time
         "region_growing_full_grid_ms": round(statistics.median(full_ms), 2),
         "surfaces_per_frame": round(statistics.mean(len(fs.surfaces) for fs in surfaces), 1),
         "correspondence_ms": round(statistics.median(corr_ms), 3),
         "tracking_all_frames_s": round(tracking_s, 3),
         "modeling_s": round(statistics.median(model_s), 3),
+        "modeling_runs_s": [round(v, 3) for v in model_s],
+        # the process's own CPU time: what the wall time would be with a core to itself (the machine is
+        # shared; BLAS and OpenCV threads aside, the modelling is single-threaded)
+        "modeling_cpu_s": round(statistics.median(model_cpu_s), 3),
+        "modeling_steps_ms": {k: round(v, 1) for k, v in model.timings_ms.items()},
         "paper": {"region_growing_ms": "100-110", "correspondence_ms": "20-40", "modeling_s": 1.0},
     }
     if model.ok:

@@ -35,11 +35,16 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 0 else v
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross costs ~50 µs of argument handling per call; this runs inside least-squares residuals
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def orthonormal_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors completing ``u`` to a right-handed orthonormal basis (e1, e2, u)."""
-    a = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = unit(np.cross(u, a))
-    e2 = np.cross(u, e1)
+    a = (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0)
+    e1 = unit(_cross3(u, np.asarray(a)))
+    e2 = _cross3(u, e1)
     return e1, e2
 
 

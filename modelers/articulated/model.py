@@ -83,6 +83,7 @@ class ModelingParams:
     mesh_key_frames: int = 3
     fine_key_frames: int = 6          # key frames whose every pixel measures the final box
     mesh_stride_px: int = 5
+    full_res_edge_band_mm: float = 80.0   # full resolution this far inside the part's edges, sparser deeper
     consistency_voxel_mm: float = 15.0   # part points must recur in this voxel in another key frame
     icp_iterations: int = 8
     icp_views: int = 6
@@ -570,10 +571,14 @@ def _refit_box(box: Box, points: np.ndarray) -> Box:
 
 
 def _full_res_points(fd: FrameData, box_out: Box, margin: float | np.ndarray,
-                     excluded: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     excluded: np.ndarray | None = None, edge_band_mm: float = 0.0,
+                     keep_every_px: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Full-resolution world points (and pixel (u, v)) of a frame inside a box.
 
     ``excluded``: grid label → True for the labels whose pixels are not part of the part.
+    ``edge_band_mm`` > 0: deeper than this inside the box's in-plane edges (its first and third axes)
+    only pixels on every second row and column, and on every ``keep_every_px``-th (the mesh's lattice),
+    are kept — the extents are measured at the edges, the interior only has to be there.
     """
     intr = fd.surfaces.intrinsics
     corners = (box_out.corners() - fd.translation) @ fd.rotation     # camera frame
@@ -608,7 +613,12 @@ def _full_res_points(fd: FrameData, box_out: Box, margin: float | np.ndarray,
     vv = vv + y0
     pts = np.stack([(uu - intr.cx) / intr.fx * zz, (vv - intr.cy) / intr.fy * zz, zz], axis=1)
     out = fd.to_out(pts)
-    inside = box_out.contains(out, margin)
+    q = np.abs(box_out.local(out))
+    inside = np.all(q <= box_out.size / 2 + margin, axis=1)
+    if edge_band_mm > 0:
+        deep = (q[:, 0] < box_out.size[0] / 2 - edge_band_mm) & (q[:, 2] < box_out.size[2] / 2 - edge_band_mm)
+        lattice = ((uu % 2 == 0) & (vv % 2 == 0)) | ((uu % keep_every_px == 0) & (vv % keep_every_px == 0))
+        inside &= ~deep | lattice
     return out[inside], np.stack([uu[inside], vv[inside]], axis=1)
 
 
@@ -836,13 +846,22 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         rot, tr = _part_transform(joint, u, a, rel_states[f])
         pts, idx = _grid_points(fd)
         lab = fd.surfaces.labels.ravel()[idx]
-        inside = box.contains(transform_points(pts, rot.T, -rot.T @ tr), margin)
         n_lab = fd.surfaces.n_labels
-        cnt_in = np.bincount(lab[inside], minlength=n_lab)[:n_lab]
-        cnt = np.bincount(lab, minlength=n_lab)[:n_lab]
+        col = tracking.matrix[:, f]
+        # only surfaces not yet settled (untracked, or tracked but unclassified) can join: the rest of
+        # the frame (floor, walls, the part itself) need not be tested
+        open_lab = np.ones(max(n_lab, int(lab.max()) + 1 if len(lab) else 1), bool)
+        open_lab[0] = False
+        for tid_ in np.flatnonzero(col >= 0):
+            if int(tid_) in movable_ids or tracks[int(tid_)].label in (OTHER, BACKGROUND):
+                open_lab[fd.surfaces.surfaces[col[tid_]].label] = False
+        sel = open_lab[lab]
+        lab_open = lab[sel]
+        inside = box.contains(transform_points(pts[sel], rot.T, -rot.T @ tr), margin)
+        cnt_in = np.bincount(lab_open[inside], minlength=n_lab)[:n_lab]
+        cnt = np.bincount(lab_open, minlength=n_lab)[:n_lab]
         mostly = (cnt_in >= 10) & (cnt_in >= p.box_inside_fraction * np.maximum(cnt, 1))
         shares[f] = (mostly, lab)
-        col = tracking.matrix[:, f]
         for tid_ in np.flatnonzero(col >= 0):
             tid = int(tid_)
             if tid in movable_ids or tracks[tid].label in (OTHER, BACKGROUND):
@@ -880,7 +899,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         fd = frames[f]
         rot, tr = _part_transform(joint, u, a, pose_states[f])
         box_f = Box(rot @ box.centre + tr, rot @ box.axes, box.size)
-        pts, uv = _full_res_points(fd, box_f, margin, ~_label_table(fd, part_labels[f]))
+        pts, uv = _full_res_points(fd, box_f, margin, ~_label_table(fd, part_labels[f]),
+                                   p.full_res_edge_band_mm, p.mesh_stride_px)
         if len(pts):
             canon = transform_points(pts, rot.T, -rot.T @ tr)
             full_pix[f] = (canon, uv)
@@ -1090,10 +1110,13 @@ def _consistent_voxels(clouds: list[np.ndarray], states: list[float], voxel_mm: 
     uniq = [np.unique(k) for k in keys]
     st = np.asarray(states, float)
     span = float(np.ptp(st)) if len(st) else 0.0
+    # in how many clouds each voxel is occupied: a point recurs when its voxel is in two or more
+    all_keys, n_clouds = np.unique(np.concatenate(uniq), return_counts=True)
     out = []
     for i, k in enumerate(keys):
         others = [j for j in range(len(keys)) if j != i]
-        keep = np.isin(k, np.unique(np.concatenate([uniq[j] for j in others])))
+        pos = np.minimum(np.searchsorted(all_keys, k), len(all_keys) - 1)
+        keep = n_clouds[pos] >= 2
         if near_axis is not None and near_axis[i].any():
             far = [j for j in others if abs(st[j] - st[i]) >= 0.5 * span] or others
             near = near_axis[i]
