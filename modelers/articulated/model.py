@@ -429,6 +429,9 @@ def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u:
         along = abs(float(mean_n @ u)) / max(float(np.linalg.norm(mean_n)), 1e-9)
         if joint == "revolute" and along > np.cos(np.radians(30.0)):
             continue    # a normal nearly along the axis does not show the rotation
+        if joint == "prismatic" and along <= 0.5:
+            continue    # a surface along the slide (a drawer's bottom or side) shows it only by its centre,
+            #             which moves as much with how much of it is uncovered
         r = raw(t)
         common = np.intersect1d(t.frames, ref.frames)
         if len(common) < 2:

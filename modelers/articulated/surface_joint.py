@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import median_filter
 from scipy.optimize import least_squares
 
 from headrig.modelers.articulated.joints import orthonormal_basis, signed_angle_about, unit
@@ -410,6 +411,13 @@ def _select(centres: np.ndarray, normals: np.ndarray, sigmas: np.ndarray, min_tu
         inl = dev_deg <= max(3.0, 3.0 * float(np.median(dev_deg)))
         if abs(cos) <= 0.5:
             inl &= seg >= 0
+        elif inl.sum() >= 5:
+            # a slide is smooth in time: an observation far off the running median of its neighbours is
+            # another surface the track picked up for a frame (the cabinet's face beside the front)
+            idx = np.flatnonzero(inl)
+            off = states[idx] - median_filter(states[idx], size=5, mode="nearest")
+            spread = 1.4826 * float(np.median(np.abs(off)))
+            inl[idx[np.abs(off) > max(15.0, 5.0 * spread)]] = False
         if inl.any():
             states = states - states[np.argmax(inl)]
         fit = SurfaceJointFit("prismatic", d, c[0].copy(), states, {
