@@ -515,9 +515,7 @@ def _extent_sample(points: np.ndarray, cap: int = 40_000) -> np.ndarray:
     return points if len(points) <= cap else points[:: int(np.ceil(len(points) / cap))]
 
 
-EDGE_DENSITY = 0.5        # an end is where the density falls to this share of the level inside …
-SHELF_DENSITY = 0.25      # … unless it stays above this share …
-SHELF_BINS = 3            # … for this many bins on
+EDGE_DENSITY = 0.5        # an end is where the density falls to this share of the level inside it
 
 
 def _density_extent(q: np.ndarray, bin_mm: float = 4.0, reach_mm: float = 60.0) -> tuple[float, float]:
@@ -538,13 +536,17 @@ def _density_extent(q: np.ndarray, bin_mm: float = 4.0, reach_mm: float = 60.0) 
     out = []
     for sign, end in ((-1.0, lo0), (1.0, hi0)):
         depth_in = sign * (end - centres)                    # > 0 inside the end
-        level = float(np.median(counts[(depth_in >= 2 * bin_mm) & (depth_in <= inner)]))
+        # the part's usual density just inside the end: the median without bins over twice it (a dense
+        # strip there, a drawer's bottom seen from above or a shelf, does not raise it)
+        window = counts[(depth_in >= 2 * bin_mm) & (depth_in <= inner)]
+        med = float(np.median(window)) if len(window) else 0.0
+        level = float(np.median(window[window <= 2 * med])) if med > 0 else 0.0
         if level <= 0:
             out.append(end)
             continue
         order = [int(i) for i in np.argsort(-depth_in) if depth_in[i] <= inner]   # from inside outwards
         pos = end
-        for k, i in enumerate(order):
+        for i in order:
             if counts[i] >= EDGE_DENSITY * level:
                 continue
             # interpolate the crossing between this bin and the previous (inner) one
@@ -552,15 +554,6 @@ def _density_extent(q: np.ndarray, bin_mm: float = 4.0, reach_mm: float = 60.0) 
             c_in = counts[prev] if 0 <= prev < len(counts) else level
             frac = (c_in - EDGE_DENSITY * level) / max(c_in - counts[i], 1e-9)
             pos = centres[prev] + sign * bin_mm * float(np.clip(frac, 0.0, 1.0))
-            # a shelf of lower density beyond it (a strip of the part that only some views saw) is part
-            # too when it runs on for a few bins; a noise tail falls off at once
-            run = 0
-            for j in order[k:]:
-                if counts[j] < SHELF_DENSITY * level:
-                    break
-                run += 1
-            if run >= SHELF_BINS:
-                pos = centres[order[k + run - 1]] + sign * 0.5 * bin_mm
             break
         out.append(float(pos))
     return out[0], out[1]
