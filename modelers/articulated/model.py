@@ -961,6 +961,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
                     full_pix[f] = (canon[k], uv[k])
                 part_pts = part_pts[inside]
                 box = _refit_box(box, part_pts)
+        if len(full_pix) >= 2:
+            box = _union_of_views(box, full_pix, frames, joint, u, a, pose_states)
     _tick("outline")
     t3 = time.perf_counter()
 
@@ -1011,6 +1013,70 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     model.timings_ms = {"classify": (t1 - t0) * 1e3, "joint": (t2 - t1) * 1e3, "box": (t3 - t2) * 1e3,
                         "mesh": (t4 - t3) * 1e3, **{f"step_{k}": v for k, v in ticks.items()}}
     return model
+
+
+def _end_occluded(fd: FrameData, pts_world: np.ndarray, outward: np.ndarray, step_px: float = 8.0,
+                  farther_mm: float = 10.0) -> bool:
+    """Whether the part could go on beyond the end points ``pts_world`` in this frame without being seen:
+    just beyond them (``step_px`` pixels' worth, at least 25 mm, along ``outward``) the depth is not
+    clearly behind the part's plane (something nearer covers it, the part itself goes on, an occluder's
+    shadow or edge holes leave no depth) for most of them, or the image ends there."""
+    intr = fd.surfaces.intrinsics
+    rng_mm = float(np.median(np.linalg.norm(pts_world - fd.translation, axis=1)))
+    beyond = pts_world + max(25.0, step_px * rng_mm / intr.fx) * outward
+    cam = transform_points(beyond, fd.rotation.T, -fd.rotation.T @ fd.translation)
+    ok = cam[:, 2] > 1.0
+    if not ok.any():
+        return True
+    u = np.round(intr.fx * cam[:, 0] / np.maximum(cam[:, 2], 1.0) + intr.cx).astype(int)
+    v = np.round(intr.fy * cam[:, 1] / np.maximum(cam[:, 2], 1.0) + intr.cy).astype(int)
+    inside = ok & (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+    if inside.mean() < 0.7:
+        return True
+    z = np.asarray(fd.depth_mm[v[inside], u[inside]], np.float64)
+    # a seen end has what lies behind the part beyond it; the part's own depth there means it goes on
+    # (a piece split off by an arm), a nearer one that something covers it, none that nobody knows
+    behind = (z > 0) & np.isfinite(z) & (z > cam[inside, 2] + farther_mm)
+    return bool(behind.mean() < 0.5)
+
+
+def _union_of_views(box: Box, full_pix: dict[int, tuple[np.ndarray, np.ndarray]], frames: list[FrameData],
+                    joint: str, u: np.ndarray, a: np.ndarray, pose_states: np.ndarray) -> Box:
+    """The box's in-plane ends from the key frames one by one: each frame's half-density ends, and per
+    end the median over the frames that saw it end (not those where a helper, an arm or the image border
+    cut it off). A part seen partly in every view — one side hidden in some frames, the other in others —
+    is the union of what the views saw; an end one view blurs does not stretch the box."""
+    lo_hi = np.array([_robust_extent(box.local(np.concatenate([c for c, _ in full_pix.values()]))[:, 1])])
+    ends: dict[tuple[int, int], list[float]] = {(k, s): [] for k in (0, 2) for s in (0, 1)}
+    fallback: dict[tuple[int, int], list[float]] = {(k, s): [] for k in (0, 2) for s in (0, 1)}
+    for f, (canon, _uv) in full_pix.items():
+        if len(canon) < 200:
+            continue
+        q = box.local(canon)
+        rot, tr = _part_transform(joint, u, a, pose_states[f])
+        for k in (0, 2):
+            lo, hi = _density_extent(q[:, k])
+            for side, end in ((0, lo), (1, hi)):
+                at_end = np.flatnonzero(np.abs(q[:, k] - end) <= 15.0)
+                fallback[(k, side)].append(end)
+                if len(at_end) < 10:
+                    continue
+                at_end = at_end[np.linspace(0, len(at_end) - 1, min(60, len(at_end))).astype(int)]
+                outward = (1.0 if side else -1.0) * box.axes[:, k]
+                world = transform_points(canon[at_end], rot, tr)
+                if not _end_occluded(frames[f], world, rot @ outward):
+                    ends[(k, side)].append(end)
+    lo_hi_inplane = {}
+    for key, vals in ends.items():
+        pool = vals or fallback[key]
+        if not pool:
+            return box
+        lo_hi_inplane[key] = float(np.median(pool)) if vals else (min(pool) if key[1] == 0 else max(pool))
+    ext = np.array([[lo_hi_inplane[(0, 0)], lo_hi_inplane[(0, 1)]], lo_hi[0],
+                    [lo_hi_inplane[(2, 0)], lo_hi_inplane[(2, 1)]]])
+    if np.any(ext[:, 1] <= ext[:, 0]):
+        return box
+    return Box(box.centre + box.axes @ ext.mean(axis=1), box.axes, ext[:, 1] - ext[:, 0])
 
 
 def _extend_prismatic_states(frames: list[FrameData], ref: Track, states: np.ndarray, u: np.ndarray,
