@@ -1002,6 +1002,21 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     model.axis_point = a
     model.axis_dir = unit(u)
     model.box = box
+    # a surface that moved with the part but lies outside it — the hand and arm pulling a drawer move with
+    # it as one rigid body — is not part of it
+    for tid in sorted(movable_ids - {ref.index}):
+        t = tracks[tid]
+        n_inside, known_obs = 0, 0
+        for f, c in zip(t.frames, t.centres):
+            st = rel_states[int(f)]
+            if not np.isfinite(st):
+                continue
+            rot, trn = _part_transform(joint, u, a, float(st))
+            known_obs += 1
+            n_inside += bool(box.contains((rot.T @ (c - trn))[None], margin)[0])
+        if known_obs and n_inside < 0.5 * known_obs:
+            t.label = OTHER
+            movable_ids.discard(tid)
     model.movable_tracks = sorted(movable_ids)
     model.states = rel_states
     model.key_frames = key
