@@ -33,15 +33,17 @@ from scipy.spatial.transform import Rotation
 from headrig.modelers.articulated.correspondence import MatchParams, TrackingResult, describe, track_surfaces
 from headrig.modelers.articulated.geometry import project_on, transform_points
 from headrig.modelers.articulated.joints import (
-    ModelChoice,
-    RevoluteFit,
-    estimate_prismatic,
     estimate_revolute,
-    fit_hinge,
     rotation_about,
-    select_joint_model,
     signed_angle_about,
     unit,
+)
+from headrig.modelers.articulated.surface_joint import (
+    SurfaceJointFit,
+    fit_revolute_surfaces,
+    renumber,
+    select_surface_joint,
+    visibility_segments,
 )
 from headrig.modelers.articulated.surfaces import FrameSurfaces, Intrinsics, SegmentationParams, Surface
 
@@ -60,10 +62,10 @@ class ModelingParams:
     c_turn_deg: float = 20.0          # … unless its normal turns more than this
     max_size_change: float = 0.08     # relative σ of the ellipse axes of a surface sliding in its plane
     max_planarity: float = 0.2        # σ3/σ2 of the reference (an arm is ~0.4)
-    max_size_drift: float = 0.2       # the reference's ellipse axes stay within this of their median …
-    min_steady_share: float = 0.6     # … in this share of its observations
     max_joint_rms_mm: float = 10.0    # its centres fit the joint model this well (75th percentile) …
     max_joint_rms_rel: float = 0.03   # … or within this fraction of its size
+    max_joint_plane_mm: float = 6.0   # its planes fit the joint this well (75th percentile) …
+    max_joint_normal_deg: float = 2.5  # … and its normals
     max_reference_candidates: int = 4
     samples: int = 12                 # frame pairs sampled per surface for the classification
     min_reference_motion_mm: float = 40.0   # a sampled pair must move the reference at least this …
@@ -81,6 +83,7 @@ class ModelingParams:
     mesh_key_frames: int = 3
     fine_key_frames: int = 6          # key frames whose every pixel measures the final box
     mesh_stride_px: int = 5
+    full_res_edge_band_mm: float = 80.0   # full resolution this far inside the part's edges, sparser deeper
     consistency_voxel_mm: float = 15.0   # part points must recur in this voxel in another key frame
     icp_iterations: int = 8
     icp_views: int = 6
@@ -171,7 +174,7 @@ class ArticulatedModel:
     movable_tracks: list[int] = field(default_factory=list)
     tracks: list[Track] = field(default_factory=list)
     reference: int = -1
-    choice: ModelChoice | None = None
+    choice: SurfaceJointFit | None = None
     tracking: TrackingResult | None = None
     states: np.ndarray = field(default_factory=lambda: np.zeros(0))   # per frame (nan = unknown)
     key_frames: list[int] = field(default_factory=list)
@@ -228,15 +231,27 @@ def build_tracks(frames: list[FrameData], tracking: TrackingResult) -> list[Trac
     return tracks
 
 
-def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams) -> list[int]:
+def _mostly_cut_by_the_image_border(t: Track, image_wh: tuple[int, int] | None, margin_px: int = 3) -> bool:
+    """Whether the surface reaches the image border in most of its observations (its visible extent,
+    hence its centre, is set by the field of view: a floor or a wall the camera pans over)."""
+    if image_wh is None:
+        return False
+    w, h = image_wh
+    cut = [s.bbox_px[0] <= margin_px or s.bbox_px[1] <= margin_px or s.bbox_px[2] >= w - 1 - margin_px
+           or s.bbox_px[3] >= h - 1 - margin_px for s in t.surfaces]
+    return float(np.mean(cut)) > 0.5
+
+
+def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams,
+                         image_wh: tuple[int, int] | None = None) -> list[int]:
     """Tracks that qualify as the paper's reference surface (equation 2), best first.
 
-    Besides C_time, C_area and C_motion: planar, and rigid — a surface of the part keeps its size while
-    it moves (most observations within ``max_size_drift`` of the track's median ellipse), where a static
-    surface that something occludes or uncovers changes size as its centre shifts.
+    Besides C_time, C_area and C_motion: planar, and its *plane* must shift or turn — a static surface that
+    something occludes or uncovers moves its centre, never its plane. A part sliding within its own plane
+    (a sliding door) is accepted only when it keeps its size exactly while its centre moves.
     """
     need = max(p.c_time_frames, int(p.c_time_fraction * n_frames))
-    scored: list[tuple[float, int]] = []
+    scored: list[tuple[bool, float, int]] = []
     for t in tracks:
         if len(t.frames) <= need or t.f_area <= p.c_area_mm2 or t.f_motion <= p.c_motion_mm:
             continue
@@ -244,20 +259,28 @@ def reference_candidates(tracks: list[Track], n_frames: int, p: ModelingParams) 
             continue
         sig = np.array([s.sigmas_mm[:2] for s in t.surfaces])
         med = np.median(sig, axis=0)
-        steady_share = float(np.mean(np.all(np.abs(sig - med) <= p.max_size_drift * med, axis=1)))
-        if steady_share < p.min_steady_share:
-            continue
         # the plane must shift or turn — or, for a part sliding within its own plane, the centre must move
         # while the surface keeps its size exactly
-        offsets = np.einsum("ij,ij->i", t.normals, t.centres)
-        turn = float(np.degrees(np.arccos(np.clip(np.min(t.normals @ t.normals[0]), -1, 1))))
+        mean_n = unit(t.normals.mean(0))
+        offsets = t.centres @ mean_n
+        # the normals' spread, a stray observation (an edge the track picked up) aside
+        dev = t.normals @ mean_n
+        kept = t.normals[dev >= np.percentile(dev, 5)]
+        kept = kept[:: max(1, len(kept) // 40)]
+        turn = float(np.degrees(np.arccos(np.clip(np.min(kept @ kept.T), -1, 1))))
         if np.ptp(offsets) <= p.c_motion_mm and turn < p.c_turn_deg:
             size = 4.0 * float(med[0])
             steady = bool(np.all(np.std(sig, axis=0) <= p.max_size_change * np.mean(sig, axis=0)))
             if not (steady and t.f_motion > max(p.c_motion_mm, p.c_motion_rel * size)):
                 continue
-        scored.append((float(t.areas.sum()), t.index))
-    return [i for _, i in sorted(scored, reverse=True)]
+            if _mostly_cut_by_the_image_border(t, image_wh):
+                continue
+        # a surface the image border cuts in most frames (the floor, a wall the camera pans over) comes
+        # after those seen whole: its centre and, with a slightly tilted fitted normal, its plane offset
+        # wander with the view
+        whole = not _mostly_cut_by_the_image_border(t, image_wh)
+        scored.append((whole, float(t.areas.sum()), t.index))
+    return [i for *_, i in sorted(scored, reverse=True)]
 
 
 def select_reference(tracks: list[Track], n_frames: int, p: ModelingParams) -> int:
@@ -266,16 +289,27 @@ def select_reference(tracks: list[Track], n_frames: int, p: ModelingParams) -> i
     return cands[0] if cands else -1
 
 
-def _turns_with_its_arc(centres: np.ndarray, fit: RevoluteFit, p: ModelingParams) -> bool:
-    """A rigid part turns its normal by the angle its centre sweeps about the axis; a static surface
-    whose centre wanders as it is uncovered does not."""
-    phi = signed_angle_about(fit.axis_dir, centres[0] - fit.axis_point, centres - fit.axis_point)
-    theta = fit.angles_rad
-    sweep = float(np.percentile(theta, 95) - np.percentile(theta, 5))    # a stray frame is no turn
-    if np.degrees(sweep) < p.c_turn_deg:
-        return False
-    gap = np.abs(np.angle(np.exp(1j * (phi - theta))))
-    return bool(np.degrees(np.median(gap)) <= max(3.0, 0.1 * np.degrees(sweep)))
+def _joint_verdict(fit: SurfaceJointFit, t: Track, p: ModelingParams) -> str:
+    """Why a reference candidate's joint fit is not good enough ("" when it is)."""
+    if fit.joint == "rigid":
+        return (f"it moved as no joint (turned {fit.sweep_deg:.0f}°, travelled {fit.travel_mm:.0f} mm: the best "
+                "model is rigid, i.e. its motion is what visibility changes explain)")
+    n_trusted = int(np.count_nonzero(fit.inliers))
+    if n_trusted < max(4, p.c_time_frames // 2):
+        return f"only {n_trusted} of its {len(t.frames)} observations fit the {fit.joint} joint"
+    size = 4.0 * float(np.median([s.sigmas_mm[0] for s in t.surfaces]))
+    tol = max(p.max_joint_rms_mm, p.max_joint_rms_rel * size)
+    res = fit.residual_p75
+    if res["centre_mm"] > tol:
+        return (f"its centres are {res['centre_mm']:.0f} mm (75th percentile) off the best {fit.joint} joint "
+                f"(allowed {tol:.0f} mm)")
+    if res["plane_mm"] > p.max_joint_plane_mm:
+        return (f"its plane is {res['plane_mm']:.0f} mm (75th percentile) off the best {fit.joint} joint "
+                f"(allowed {p.max_joint_plane_mm:.0f} mm)")
+    if res["normal_deg"] > p.max_joint_normal_deg:
+        return (f"its normal is {res['normal_deg']:.1f}° (75th percentile) off the best {fit.joint} joint "
+                f"(allowed {p.max_joint_normal_deg:.1f}°)")
+    return ""
 
 
 def rect_centres(track: Track, frames: list[FrameData]) -> np.ndarray:
@@ -300,48 +334,58 @@ def rect_centres(track: Track, frames: list[FrameData]) -> np.ndarray:
 # --------------------------------------------------------------------------- classification
 
 
-def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.random.Generator) -> None:
-    """Label each track movable / background / other against the reference (in place)."""
+def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.random.Generator, joint: str,
+                    u: np.ndarray, a: np.ndarray, ref_states: np.ndarray) -> None:
+    """Label each track movable / background / other against the reference (in place).
+
+    For sampled frame pairs the reference's joint motion between them (the fitted joint at the
+    reference's states; the paper uses the rigid transform of its ellipsoid axes, which a changing
+    visible region tilts) predicts where a surface of the part would be; a movable surface lands there
+    (position and normal), a background one stays, anything else (the arm, a helper) does neither.
+    """
     ref.label = MOVABLE
+    cos_thr = np.cos(np.radians(p.ang_threshold_deg))
+    cos_still = np.cos(np.radians(2 * p.ang_threshold_deg))
     for t in tracks:
         if t.index == ref.index:
             continue
         common = np.intersect1d(t.frames, ref.frames)
         if len(common) < 3:
             continue
-        # sample pairs (t, td) over which the reference moved the most: a surface that only roughly
-        # follows the part (the hand and arm pulling it) drifts away from the prediction there
         sub = common if len(common) <= 40 else common[np.linspace(0, len(common) - 1, 40).astype(int)]
         ia_all, ib_all = np.triu_indices(len(sub), 1)
         ref_idx = np.array([ref.at(f) for f in sub])
-        move = np.linalg.norm(ref.centres[ref_idx[ib_all]] - ref.centres[ref_idx[ia_all]], axis=1)
-        turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", ref.normals[ref_idx[ia_all]],
-                                                      ref.normals[ref_idx[ib_all]]), -1, 1)))
-        strength = np.maximum(move / p.min_reference_motion_mm, turn / p.min_reference_turn_deg)
-        ok = np.flatnonzero(strength >= 1.0)
+        t_idx = np.array([t.at(f) for f in sub])
+        ds = ref_states[ref_idx[ib_all]] - ref_states[ref_idx[ia_all]]
+        # how far the joint motion would carry this surface: pairs that barely move it cannot tell
+        # movable from static
+        if joint == "revolute":
+            rel = t.centres[t_idx] - a
+            radius = np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)
+            move = np.abs(ds) * radius[ia_all]
+            turn = np.degrees(np.abs(ds))
+        else:
+            move = np.abs(ds)
+            turn = np.zeros(len(ds))
+        reach = np.linalg.norm(t.centres[t_idx[ib_all]] - ref.centres[ref_idx[ib_all]], axis=1)
+        thr = p.dist_threshold_mm + p.dist_threshold_rel * reach
+        ok = np.flatnonzero((move >= 2 * thr) | (turn >= 2 * p.ang_threshold_deg))
         if len(ok) > p.samples:
-            top = ok[np.argsort(-strength[ok])[: 3 * p.samples]]
+            top = ok[np.argsort(-move[ok])[: 3 * p.samples]]
             ok = rng.choice(top, p.samples, replace=False)
-        pairs = [(int(ref_idx[ia_all[k]]), int(ref_idx[ib_all[k]])) for k in ok]
-        if len(pairs) < 2:
+        if len(ok) < 2:
             continue
         cm = cb = co = 0.0
-        for ia, ib in pairs:
-            fa, fb = ref.frames[ia], ref.frames[ib]
-            ja, jb = t.at(fa), t.at(fb)
-            rot = ref.axes[ib] @ ref.axes[ia].T
-            pred_c = rot @ (t.centres[ja] - ref.centres[ia]) + ref.centres[ib]
+        for k in ok:
+            ja, jb = t_idx[ia_all[k]], t_idx[ib_all[k]]
+            rot, tr = _part_transform(joint, u, a, float(ds[k]))
+            pred_c = rot @ t.centres[ja] + tr
             pred_n = rot @ t.normals[ja]
-            reach = np.linalg.norm(t.centres[jb] - ref.centres[ib])
-            thr = p.dist_threshold_mm + p.dist_threshold_rel * reach
-            cos_thr = np.cos(np.radians(p.ang_threshold_deg))
-            # a pair that moves the candidate less than the tolerances cannot tell movable from static
-            if (np.linalg.norm(pred_c - t.centres[ja]) < 2 * thr
-                    and pred_n @ t.normals[ja] > np.cos(np.radians(2 * p.ang_threshold_deg))):
+            if (np.linalg.norm(pred_c - t.centres[ja]) < 2 * thr[k] and pred_n @ t.normals[ja] > cos_still):
                 continue
-            dm = float(np.linalg.norm(pred_c - t.centres[jb]) < thr)
+            dm = float(np.linalg.norm(pred_c - t.centres[jb]) < thr[k])
             am = float(pred_n @ t.normals[jb] >= cos_thr)
-            db = float(np.linalg.norm(t.centres[ja] - t.centres[jb]) < thr)
+            db = float(np.linalg.norm(t.centres[ja] - t.centres[jb]) < thr[k])
             ab = float(t.normals[ja] @ t.normals[jb] >= cos_thr)
             gm = p.w_dist * dm + p.w_ang * am
             gb = p.w_dist * db + p.w_ang * ab
@@ -358,15 +402,10 @@ def classify_tracks(tracks: list[Track], ref: Track, p: ModelingParams, rng: np.
 # --------------------------------------------------------------------------- joint
 
 
-def _fit_revolute_tracks(tracks: list[Track], u0: np.ndarray, a0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Refine the hinge axis over several movable tracks (shared axis, per-track circle / envelope)."""
-    u, a, _, _ = fit_hinge([(t.centres, t.normals) for t in tracks], u0, a0)
-    return u, a
-
-
 def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u: np.ndarray,
-                  a: np.ndarray, ref_plane_states: np.ndarray | None, p: ModelingParams) -> np.ndarray:
-    """Joint state per frame (rad or mm; nan = unknown), from the reference and the other movable tracks."""
+                  a: np.ndarray, ref_states: np.ndarray, p: ModelingParams) -> np.ndarray:
+    """Joint state per frame (rad or mm; nan = unknown), from the reference (its trusted observations'
+    states, nan elsewhere) and the other movable tracks."""
     states = np.full(n_frames, np.nan)
 
     def trusted(t: Track) -> bool:
@@ -375,10 +414,14 @@ def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u:
     def raw(t: Track) -> np.ndarray:
         if joint == "revolute":
             return signed_angle_about(u, t.normals[0], t.normals)
+        cos = float(unit(t.normals.mean(0)) @ u)
+        if abs(cos) > 0.5:
+            # the plane's offset: independent of how much of the surface is visible
+            offsets = t.centres @ unit(t.normals.mean(0))
+            return (offsets - offsets[0]) / cos
         return (t.centres - t.centres[0]) @ u
 
-    ref_raw = ref_plane_states if ref_plane_states is not None else raw(ref)
-    states[ref.frames] = ref_raw
+    states[ref.frames] = ref_states
     for t in tracks:
         if t.label != MOVABLE or t.index == ref.index or not trusted(t):
             continue
@@ -386,11 +429,17 @@ def _track_states(tracks: list[Track], ref: Track, n_frames: int, joint: str, u:
         along = abs(float(mean_n @ u)) / max(float(np.linalg.norm(mean_n)), 1e-9)
         if joint == "revolute" and along > np.cos(np.radians(30.0)):
             continue    # a normal nearly along the axis does not show the rotation
+        if joint == "prismatic" and along <= 0.5:
+            continue    # a surface along the slide (a drawer's bottom or side) shows it only by its centre,
+            #             which moves as much with how much of it is uncovered
         r = raw(t)
         common = np.intersect1d(t.frames, ref.frames)
         if len(common) < 2:
             continue
-        off = np.median([states[f] - r[t.at(f)] for f in common])
+        diffs = np.array([states[f] - r[t.at(f)] for f in common])
+        if not np.isfinite(diffs).any():
+            continue
+        off = float(np.nanmedian(diffs))
         missing = [i for i, f in enumerate(t.frames) if np.isnan(states[f])]
         for i in missing:
             states[t.frames[i]] = r[i] + off
@@ -466,17 +515,66 @@ def _extent_sample(points: np.ndarray, cap: int = 40_000) -> np.ndarray:
     return points if len(points) <= cap else points[:: int(np.ceil(len(points) / cap))]
 
 
+EDGE_DENSITY = 0.5        # an end is where the density falls to this share of the level inside it
+
+
+def _density_extent(q: np.ndarray, bin_mm: float = 4.0, reach_mm: float = 60.0) -> tuple[float, float]:
+    """Ends of a 1-D point distribution where its density falls to half the level just inside them.
+
+    The outer percentiles of :func:`_robust_extent` land inside the true ends when the density thins
+    towards them (pixels lost in the edge band, holes at a depth jump, perspective); a stray point
+    outside does not move a half-density crossing.
+    """
+    lo0, hi0 = _robust_extent(q)
+    span = hi0 - lo0
+    if span < 8 * bin_mm or len(q) < 200 or EDGE_DENSITY <= 0:
+        return lo0, hi0
+    inner = min(reach_mm, 0.25 * span)
+    edges = np.arange(lo0 - reach_mm, hi0 + reach_mm + bin_mm, bin_mm)
+    counts = np.histogram(q, bins=edges)[0].astype(np.float64)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    out = []
+    for sign, end in ((-1.0, lo0), (1.0, hi0)):
+        depth_in = sign * (end - centres)                    # > 0 inside the end
+        # the part's usual density just inside the end: the median without bins over twice it (a dense
+        # strip there, a drawer's bottom seen from above or a shelf, does not raise it)
+        window = counts[(depth_in >= 2 * bin_mm) & (depth_in <= inner)]
+        med = float(np.median(window)) if len(window) else 0.0
+        level = float(np.median(window[window <= 2 * med])) if med > 0 else 0.0
+        if level <= 0:
+            out.append(end)
+            continue
+        order = [int(i) for i in np.argsort(-depth_in) if depth_in[i] <= inner]   # from inside outwards
+        pos = end
+        for i in order:
+            if counts[i] >= EDGE_DENSITY * level:
+                continue
+            # interpolate the crossing between this bin and the previous (inner) one
+            prev = i - int(sign)
+            c_in = counts[prev] if 0 <= prev < len(counts) else level
+            frac = (c_in - EDGE_DENSITY * level) / max(c_in - counts[i], 1e-9)
+            pos = centres[prev] + sign * bin_mm * float(np.clip(frac, 0.0, 1.0))
+            break
+        out.append(float(pos))
+    return out[0], out[1]
+
+
 def _refit_box(box: Box, points: np.ndarray) -> Box:
     q = transform_points(_extent_sample(points), box.axes.T)
-    lo_hi = np.array([_robust_extent(q[:, k]) for k in range(3)])
+    # in the front's plane (width, height) the half-density ends; across it (thickness) the percentiles
+    lo_hi = np.array([_density_extent(q[:, 0]), _robust_extent(q[:, 1]), _density_extent(q[:, 2])])
     return Box(box.axes @ lo_hi.mean(axis=1), box.axes, lo_hi[:, 1] - lo_hi[:, 0])
 
 
 def _full_res_points(fd: FrameData, box_out: Box, margin: float | np.ndarray,
-                     excluded: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     excluded: np.ndarray | None = None, edge_band_mm: float = 0.0,
+                     keep_every_px: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Full-resolution world points (and pixel (u, v)) of a frame inside a box.
 
     ``excluded``: grid label → True for the labels whose pixels are not part of the part.
+    ``edge_band_mm`` > 0: deeper than this inside the box's in-plane edges (its first and third axes)
+    only pixels on every second row and column, and on every ``keep_every_px``-th (the mesh's lattice),
+    are kept — the extents are measured at the edges, the interior only has to be there.
     """
     intr = fd.surfaces.intrinsics
     corners = (box_out.corners() - fd.translation) @ fd.rotation     # camera frame
@@ -498,14 +596,25 @@ def _full_res_points(fd: FrameData, box_out: Box, margin: float | np.ndarray,
         lab = fd.surfaces.labels
         gy = np.minimum((np.arange(y0, y1) + step // 2) // step, lab.shape[0] - 1)
         gx = np.minimum((np.arange(x0, x1) + step // 2) // step, lab.shape[1] - 1)
-        ok &= ~excluded[lab[np.ix_(gy, gx)]]
+        sub = lab[gy[0]: gy[-1] + 1, gx[0]: gx[-1] + 1]
+        part = ~excluded[sub]
+        # the unlabelled edge band right next to the part: its outermost pixels (the box keeps those that
+        # lie on the far side of a depth jump out)
+        near = cv2.dilate(part.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        allowed = part | (near & (sub == 0))
+        ok &= allowed[gy - gy[0]][:, gx - gx[0]]
     vv, uu = np.nonzero(ok)
     zz = z[vv, uu]
     uu = uu + x0
     vv = vv + y0
     pts = np.stack([(uu - intr.cx) / intr.fx * zz, (vv - intr.cy) / intr.fy * zz, zz], axis=1)
     out = fd.to_out(pts)
-    inside = box_out.contains(out, margin)
+    q = np.abs(box_out.local(out))
+    inside = np.all(q <= box_out.size / 2 + margin, axis=1)
+    if edge_band_mm > 0:
+        deep = (q[:, 0] < box_out.size[0] / 2 - edge_band_mm) & (q[:, 2] < box_out.size[2] / 2 - edge_band_mm)
+        lattice = ((uu % 2 == 0) & (vv % 2 == 0)) | ((uu % keep_every_px == 0) & (vv % keep_every_px == 0))
+        inside &= ~deep | lattice
     return out[inside], np.stack([uu[inside], vv[inside]], axis=1)
 
 
@@ -593,69 +702,67 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     rng = np.random.default_rng(seed)
     n_frames = len(frames)
     tracks = build_tracks(frames, tracking)
-    cands = reference_candidates(tracks, n_frames, p)
+    intr0 = frames[0].surfaces.intrinsics
+    cands = reference_candidates(tracks, n_frames, p, (intr0.width, intr0.height))
     if not cands:
         return ArticulatedModel(False, f"no surface was seen moving for long enough: {len(tracks)} surface "
                                 f"tracks over {n_frames} frames, none larger than {p.c_area_mm2:.0f} mm², "
                                 f"moving more than {p.c_motion_mm:.0f} mm over more than "
                                 f"{max(p.c_time_frames, int(p.c_time_fraction * n_frames))} frames",
                                 tracks=tracks, tracking=tracking)
-    # the reference must move as a joint: the first candidate whose centres fit a revolute or prismatic
-    # model closely (a helper's torso walking along, or a surface merging with its neighbours, does not)
-    chosen: tuple[int, np.ndarray, ModelChoice] | None = None
-    first: tuple[int, ModelChoice] | None = None
+    # the reference must move as a joint: the first candidate whose planes and centres fit a revolute or
+    # prismatic model closely (a helper's torso walking along, or a surface merging with its neighbours, does not)
+    chosen: tuple[int, np.ndarray, np.ndarray, SurfaceJointFit] | None = None
+    rejected: list[str] = []
     for ci in cands[: p.max_reference_candidates]:
         t = tracks[ci]
         c = rect_centres(t, frames)
-        ch = select_joint_model(c, t.normals[:, None, :], path_spacing_mm=0.0)
-        if first is None:
-            first = (ci, ch)
-        size = 4.0 * float(np.median([s.sigmas_mm[0] for s in t.surfaces]))
-        if ch.joint == "revolute" and ch.revolute is not None and not _turns_with_its_arc(c, ch.revolute, p):
+        sig = np.array([s.sigmas_mm for s in t.surfaces])
+        fit = select_surface_joint(c, t.normals, sig, p.c_turn_deg, p.c_motion_mm)
+        verdict = _joint_verdict(fit, t, p)
+        if verdict:
+            rejected.append(f"track {ci} ({len(t.frames)} frames, {t.f_area / 1e3:.0f}k mm²): {verdict}")
             continue
-        if ch.joint != "rigid" and ch.p75_mm[ch.joint] <= max(p.max_joint_rms_mm, p.max_joint_rms_rel * size):
-            chosen = (ci, c, ch)
-            break
+        chosen = (ci, c, visibility_segments(sig[:, :2]), fit)
+        break
     if chosen is None:
-        assert first is not None
-        ci, ch = first
-        model = ArticulatedModel(False, tracks=tracks, reference=ci, choice=ch, tracking=tracking)
-        model.reason = (f"no moving surface moved as a revolute or prismatic joint (best: {ch.joint}, residual "
-                        f"{ch.p75_mm[ch.joint]:.0f} mm (75th percentile) over {len(tracks[ci].frames)} frames)")
+        model = ArticulatedModel(False, tracks=tracks, reference=cands[0], tracking=tracking)
+        model.reason = ("no moving surface moved as a revolute or prismatic joint: " + "; ".join(rejected))
         return model
-    ref_i, centres, choice = chosen
+    ref_i, centres, ref_segments, choice = chosen
     ref = tracks[ref_i]
     model = ArticulatedModel(True, tracks=tracks, reference=ref_i, choice=choice, tracking=tracking)
     joint = choice.joint
     model.joint = joint
-    classify_tracks(tracks, ref, p, rng)
+    model.fit_rms_mm = choice.rms_mm
+    u, a = choice.axis_dir, choice.axis_point
+    if joint == "revolute" and p.revolute_method == "bisector":
+        fit_b = estimate_revolute(centres, ref.normals, "bisector", p.bisector_key_step)
+        u, a = fit_b.axis_dir, fit_b.axis_point
+        model.fit_rms_mm = fit_b.rms_mm
+    inl = choice.inliers
+    first = int(np.argmax(inl))
+    ref_states = choice.states if joint == "prismatic" else signed_angle_about(u, ref.normals[first], ref.normals)
+    ref_states = np.where(inl, ref_states, np.nan)
+    classify_tracks(tracks, ref, p, rng, joint, u, a, ref_states)
     t1 = time.perf_counter()
 
-    # --- joint
-    plane_states = None
-    if joint == "revolute":
-        fit = estimate_revolute(centres, ref.normals, p.revolute_method, p.bisector_key_step)
-        u, a = fit.axis_dir, fit.axis_point
-        model.fit_rms_mm = fit.rms_mm
-        # other large, planar movable surfaces that turned enough share the axis (their normals are
-        # trustworthy; a thin edge's minor axis is not)
+    # --- joint: other large, planar movable surfaces that turned enough share the axis (their normals are
+    # trustworthy; a thin edge's minor axis is not)
+    if joint == "revolute" and p.revolute_method == "wide":
         helpers = [t for t in tracks if t.label == MOVABLE and t.index != ref.index and _trusted(t, p)
                    and np.degrees(np.ptp(signed_angle_about(u, t.normals[0], t.normals))) >= 10]
-        if p.revolute_method == "wide" and helpers:
-            u2, a2 = _fit_revolute_tracks([ref, *helpers], u, a)
+        if helpers:
+            obs = [(centres[inl], ref.normals[inl], renumber(ref_segments[inl]))]
+            obs += [(rect_centres(t, frames), t.normals,
+                     visibility_segments(np.array([s.sigmas_mm[:2] for s in t.surfaces]))) for t in helpers]
+            u2, a2, _groups, _cost = fit_revolute_surfaces(obs, u, a)
             if u2 @ u < 0:
                 u2 = -u2
             u, a = u2, a2
-    else:
-        mean_n = unit(ref.normals.mean(0))
-        offsets = np.einsum("ij,j->i", ref.centres, mean_n)
-        pfit = estimate_prismatic(centres, mean_n, offsets)
-        u, a = pfit.direction, pfit.point
-        plane_states = pfit.states_mm
-        model.fit_rms_mm = pfit.rms_mm
-    states = _track_states(tracks, ref, n_frames, joint, u, a, plane_states, p)
+    states = _track_states(tracks, ref, n_frames, joint, u, a, ref_states, p)
     if joint == "prismatic":
-        _extend_prismatic_states(frames, ref, states, u, unit(ref.normals.mean(0)))
+        _extend_prismatic_states(frames, ref, states, u, unit(ref.normals[inl].mean(0)), inl)
     known = np.flatnonzero(np.isfinite(states))
     # canonical pose: the most closed observed state
     tb = int(known[np.argmin(states[known])])
@@ -663,13 +770,31 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     t2 = time.perf_counter()
 
     # --- key frames over the observed range
+    # (frames where the reference was seen merged with its surroundings are no key frames)
+    untrusted = set(ref.frames[~inl].tolist())
+    keyable = np.array([f for f in known if f not in untrusted]) if len(untrusted) < len(known) else known
     targets = np.linspace(0.0, np.nanmax(rel_states), p.key_frames)
-    key = sorted({int(known[np.argmin(np.abs(rel_states[known] - s))]) for s in targets})
+    # near each target state, the frame that shows most of the front (a helper or an arm covers part of
+    # it in some frames; what one key frame misses another should show)
+    seen_px = np.zeros(n_frames)
+    seen_px[ref.frames[inl]] = [s.n_px for s, ok in zip(ref.surfaces, inl) if ok]
+    half_gap = 0.5 * float(np.nanmax(rel_states)) / max(p.key_frames - 1, 1)
+    key_set = set()
+    for s in targets:
+        gap = np.abs(rel_states[keyable] - s)
+        near = keyable[gap <= max(half_gap, float(gap.min()))]
+        key_set.add(int(near[np.argmax(seen_px[near])]))
+    if tb in set(keyable.tolist()):
+        key_set.add(tb)               # the front as seen closed (the canonical pose) is always a key frame
+    key = sorted(key_set)
+    # and the two frames that show most of it, so that their pixels recur in another key frame
+    best_views = [int(f) for f in keyable[np.argsort(-seen_px[keyable])[:2]] if seen_px[f] > 0]
+    key = sorted(set(key) | set(best_views))
     movable_ids = {t.index for t in tracks if t.label == MOVABLE}
 
     def labels_in(frame: int, ids: set[int]) -> np.ndarray:
         col = tracking.matrix[:, frame]
-        out = np.zeros(len(frames[frame].surfaces.surfaces) + 1, bool)
+        out = np.zeros(frames[frame].surfaces.n_labels, bool)
         for tid in ids:
             if col[tid] >= 0:
                 out[frames[frame].surfaces.surfaces[col[tid]].label] = True
@@ -697,7 +822,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         model.ok = False
         model.reason = "the movable surfaces left too few points in the key frames to build the part box"
         return model
-    sample = ref.frames[:: max(1, len(ref.frames) // 20)]
+    good = ref.frames[inl & np.isfinite(rel_states[ref.frames])]
+    sample = good[:: max(1, len(good) // 20)]
     if joint == "revolute":
         back = Rotation.from_rotvec(-np.outer(rel_states[sample], u)).apply(ref.normals[[ref.at(f) for f in sample]])
     else:
@@ -716,13 +842,22 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         rot, tr = _part_transform(joint, u, a, rel_states[f])
         pts, idx = _grid_points(fd)
         lab = fd.surfaces.labels.ravel()[idx]
-        inside = box.contains(transform_points(pts, rot.T, -rot.T @ tr), margin)
-        n_lab = len(fd.surfaces.surfaces) + 1
-        cnt_in = np.bincount(lab[inside], minlength=n_lab)[:n_lab]
-        cnt = np.bincount(lab, minlength=n_lab)[:n_lab]
+        n_lab = fd.surfaces.n_labels
+        col = tracking.matrix[:, f]
+        # only surfaces not yet settled (untracked, or tracked but unclassified) can join: the rest of
+        # the frame (floor, walls, the part itself) need not be tested
+        open_lab = np.ones(max(n_lab, int(lab.max()) + 1 if len(lab) else 1), bool)
+        open_lab[0] = False
+        for tid_ in np.flatnonzero(col >= 0):
+            if int(tid_) in movable_ids or tracks[int(tid_)].label in (OTHER, BACKGROUND):
+                open_lab[fd.surfaces.surfaces[col[tid_]].label] = False
+        sel = open_lab[lab]
+        lab_open = lab[sel]
+        inside = box.contains(transform_points(pts[sel], rot.T, -rot.T @ tr), margin)
+        cnt_in = np.bincount(lab_open[inside], minlength=n_lab)[:n_lab]
+        cnt = np.bincount(lab_open, minlength=n_lab)[:n_lab]
         mostly = (cnt_in >= 10) & (cnt_in >= p.box_inside_fraction * np.maximum(cnt, 1))
         shares[f] = (mostly, lab)
-        col = tracking.matrix[:, f]
         for tid_ in np.flatnonzero(col >= 0):
             tid = int(tid_)
             if tid in movable_ids or tracks[tid].label in (OTHER, BACKGROUND):
@@ -753,14 +888,15 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     # --- full-resolution extents from six of the key frames, spread over the range (the mesh's among them)
     mesh_frames = [key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, p.mesh_key_frames).round())]
     fine_keys = sorted({key[int(i)] for i in np.unique(np.linspace(0, len(key) - 1, p.fine_key_frames).round())}
-                       | set(mesh_frames))
+                       | set(mesh_frames) | set(best_views))
     fine = []
     full_pix: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for f in fine_keys:
         fd = frames[f]
         rot, tr = _part_transform(joint, u, a, pose_states[f])
         box_f = Box(rot @ box.centre + tr, rot @ box.axes, box.size)
-        pts, uv = _full_res_points(fd, box_f, margin, ~_label_table(fd, part_labels[f]))
+        pts, uv = _full_res_points(fd, box_f, margin, ~_label_table(fd, part_labels[f]),
+                                   p.full_res_edge_band_mm, p.mesh_stride_px)
         if len(pts):
             canon = transform_points(pts, rot.T, -rot.T @ tr)
             full_pix[f] = (canon, uv)
@@ -786,6 +922,18 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         _tick("voxels")
         part_pts = np.concatenate(fine)
         box = _refit_box(box, part_pts)
+        if joint == "revolute":
+            # a door does not reach past its own hinge line: what lies beyond it is the body's face beside
+            # the hinge, which barely moves when turned back about the axis and so passes every motion test
+            tol = max(10.0, 0.015 * float(box.size[0]))
+            for f in list(full_pix):
+                canon, uv = full_pix[f]
+                k = ~_beyond_hinge(canon, a, u, box, tol)
+                full_pix[f] = (canon[k], uv[k])
+            inside_hinge = ~_beyond_hinge(part_pts, a, u, box, tol)
+            if inside_hinge.sum() >= 50:
+                part_pts = part_pts[inside_hinge]
+                box = _refit_box(box, part_pts)
         # the front (the reference surface) outlines the part: whatever moved along beyond it in its
         # plane — a helper's hand and arm, an operator walking round with the door — is not part
         # (its pixels that recur in other key frames: a closed front merged with the body's face
@@ -793,7 +941,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
         ref_pts = []
         for f in full_pix:
             j = tracking.matrix[ref.index, f]
-            if j < 0:
+            if j < 0 or f in untrusted:
                 continue
             canon, uv = full_pix[f]
             sel = _grid_labels_at(frames[f], uv) == frames[f].surfaces.surfaces[j].label
@@ -813,6 +961,8 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
                     full_pix[f] = (canon[k], uv[k])
                 part_pts = part_pts[inside]
                 box = _refit_box(box, part_pts)
+        if len(full_pix) >= 2:
+            box = _union_of_views(box, full_pix, frames, joint, u, a, pose_states)
     _tick("outline")
     t3 = time.perf_counter()
 
@@ -852,6 +1002,21 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     model.axis_point = a
     model.axis_dir = unit(u)
     model.box = box
+    # a surface that moved with the part but lies outside it — the hand and arm pulling a drawer move with
+    # it as one rigid body — is not part of it
+    for tid in sorted(movable_ids - {ref.index}):
+        t = tracks[tid]
+        n_inside, known_obs = 0, 0
+        for f, c in zip(t.frames, t.centres):
+            st = rel_states[int(f)]
+            if not np.isfinite(st):
+                continue
+            rot, trn = _part_transform(joint, u, a, float(st))
+            known_obs += 1
+            n_inside += bool(box.contains((rot.T @ (c - trn))[None], margin)[0])
+        if known_obs and n_inside < 0.5 * known_obs:
+            t.label = OTHER
+            movable_ids.discard(tid)
     model.movable_tracks = sorted(movable_ids)
     model.states = rel_states
     model.key_frames = key
@@ -865,55 +1030,135 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
     return model
 
 
+def _end_occluded(fd: FrameData, pts_world: np.ndarray, outward: np.ndarray, step_px: float = 8.0,
+                  farther_mm: float = 10.0) -> bool:
+    """Whether the part could go on beyond the end points ``pts_world`` in this frame without being seen:
+    just beyond them (``step_px`` pixels' worth, at least 25 mm, along ``outward``) the depth is not
+    clearly behind the part's plane (something nearer covers it, the part itself goes on, an occluder's
+    shadow or edge holes leave no depth) for most of them, or the image ends there."""
+    intr = fd.surfaces.intrinsics
+    rng_mm = float(np.median(np.linalg.norm(pts_world - fd.translation, axis=1)))
+    beyond = pts_world + max(25.0, step_px * rng_mm / intr.fx) * outward
+    cam = transform_points(beyond, fd.rotation.T, -fd.rotation.T @ fd.translation)
+    ok = cam[:, 2] > 1.0
+    if not ok.any():
+        return True
+    u = np.round(intr.fx * cam[:, 0] / np.maximum(cam[:, 2], 1.0) + intr.cx).astype(int)
+    v = np.round(intr.fy * cam[:, 1] / np.maximum(cam[:, 2], 1.0) + intr.cy).astype(int)
+    inside = ok & (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+    if inside.mean() < 0.7:
+        return True
+    z = np.asarray(fd.depth_mm[v[inside], u[inside]], np.float64)
+    # a seen end has what lies behind the part beyond it; the part's own depth there means it goes on
+    # (a piece split off by an arm), a nearer one that something covers it, none that nobody knows
+    behind = (z > 0) & np.isfinite(z) & (z > cam[inside, 2] + farther_mm)
+    return bool(behind.mean() < 0.5)
+
+
+def _union_of_views(box: Box, full_pix: dict[int, tuple[np.ndarray, np.ndarray]], frames: list[FrameData],
+                    joint: str, u: np.ndarray, a: np.ndarray, pose_states: np.ndarray) -> Box:
+    """The box's in-plane ends from the key frames one by one: each frame's half-density ends, and per
+    end the median over the frames that saw it end (not those where a helper, an arm or the image border
+    cut it off). A part seen partly in every view — one side hidden in some frames, the other in others —
+    is the union of what the views saw; an end one view blurs does not stretch the box."""
+    lo_hi = np.array([_robust_extent(box.local(np.concatenate([c for c, _ in full_pix.values()]))[:, 1])])
+    ends: dict[tuple[int, int], list[float]] = {(k, s): [] for k in (0, 2) for s in (0, 1)}
+    fallback: dict[tuple[int, int], list[float]] = {(k, s): [] for k in (0, 2) for s in (0, 1)}
+    for f, (canon, _uv) in full_pix.items():
+        if len(canon) < 200:
+            continue
+        q = box.local(canon)
+        rot, tr = _part_transform(joint, u, a, pose_states[f])
+        for k in (0, 2):
+            lo, hi = _density_extent(q[:, k])
+            for side, end in ((0, lo), (1, hi)):
+                at_end = np.flatnonzero(np.abs(q[:, k] - end) <= 15.0)
+                fallback[(k, side)].append(end)
+                if len(at_end) < 10:
+                    continue
+                at_end = at_end[np.linspace(0, len(at_end) - 1, min(60, len(at_end))).astype(int)]
+                outward = (1.0 if side else -1.0) * box.axes[:, k]
+                world = transform_points(canon[at_end], rot, tr)
+                if not _end_occluded(frames[f], world, rot @ outward):
+                    ends[(k, side)].append(end)
+    lo_hi_inplane = {}
+    for key, vals in ends.items():
+        pool = vals or fallback[key]
+        if not pool:
+            return box
+        lo_hi_inplane[key] = float(np.median(pool)) if vals else (min(pool) if key[1] == 0 else max(pool))
+    ext = np.array([[lo_hi_inplane[(0, 0)], lo_hi_inplane[(0, 1)]], lo_hi[0],
+                    [lo_hi_inplane[(2, 0)], lo_hi_inplane[(2, 1)]]])
+    if np.any(ext[:, 1] <= ext[:, 0]):
+        return box
+    return Box(box.centre + box.axes @ ext.mean(axis=1), box.axes, ext[:, 1] - ext[:, 0])
+
+
 def _extend_prismatic_states(frames: list[FrameData], ref: Track, states: np.ndarray, u: np.ndarray,
-                             normal: np.ndarray, max_step_mm: float = 60.0, max_spread_mm: float = 15.0) -> None:
-    """Follow the front back to the frames before its track began (in place).
+                             normal: np.ndarray, trusted: np.ndarray, max_step_mm: float = 60.0,
+                             max_spread_mm: float = 15.0) -> None:
+    """Follow the front into the frames before and after its trusted observations (in place).
 
     A drawer front nearly flush with the cabinet merges with the cabinet's face while closed, so its
-    track starts only once it stood out. Its interior points, moved along the slide, are projected into
-    each earlier frame; the measured depths there give the front plane's offset, hence the state, frame
-    by frame backwards until the points stop agreeing (occlusion, or the front left them).
+    track starts only once it stood out; a small front pulled far out may end up behind the hand and arm
+    pulling it. Its interior points, moved along the slide, are projected into each earlier (later)
+    frame; the measured depths there give the front plane's offset, hence the state, frame by frame
+    until the points stop agreeing (occlusion, or the front left them). Points something covers (the
+    arm, in front of the plane) are trimmed; most must agree.
     """
     cos = float(normal @ u)
-    if abs(cos) < 0.5:
+    if abs(cos) < 0.5 or not trusted.any():
         return
-    f0 = int(ref.frames[0])
-    s0 = states[f0]
-    if f0 == 0 or not np.isfinite(s0):
-        return
-    pts = frames[f0].to_out(ref.surfaces[0].sample_mm)
-    q = (pts - ref.centres[0]) @ ref.axes[0][:, :2]
-    lim = 0.7 * np.max(np.abs(q), axis=0)
-    pts = pts[np.all(np.abs(q) <= lim, axis=1)]
-    if len(pts) < 20:
-        return
-    s_cur = float(s0)
-    for f in range(f0 - 1, -1, -1):
-        fd = frames[f]
-        intr = fd.surfaces.intrinsics
-        moved = pts + (s_cur - s0) * u
-        cam = transform_points(moved, fd.rotation.T, -fd.rotation.T @ fd.translation)
-        front = cam[:, 2] > 1.0
-        uu = np.round(intr.fx * cam[:, 0] / np.maximum(cam[:, 2], 1.0) + intr.cx).astype(int)
-        vv = np.round(intr.fy * cam[:, 1] / np.maximum(cam[:, 2], 1.0) + intr.cy).astype(int)
-        ok = front & (uu >= 0) & (uu < intr.width) & (vv >= 0) & (vv < intr.height)
-        if ok.sum() < 0.3 * len(pts):
-            break
-        zm = np.asarray(fd.depth_mm[vv[ok], uu[ok]], np.float64)
-        good = (zm > 0) & np.isfinite(zm)
-        if good.sum() < 0.3 * len(pts):
-            break
-        ray = np.stack([(uu[ok][good] - intr.cx) / intr.fx, (vv[ok][good] - intr.cy) / intr.fy,
-                        np.ones(int(good.sum()))], axis=1) * zm[good][:, None]
-        seen = fd.to_out(ray)
-        d = project_on(seen - moved[ok][good], normal)
-        med = float(np.median(d))
-        spread = float(1.4826 * np.median(np.abs(d - med)))
-        step = med / cos
-        if spread > max_spread_mm or abs(step) > max_step_mm:
-            break
-        s_cur += step
-        states[f] = s_cur
+    for obs, direction in ((int(np.argmax(trusted)), -1), (len(trusted) - 1 - int(np.argmax(trusted[::-1])), 1)):
+        f0 = int(ref.frames[obs])
+        s0 = states[f0]
+        if not np.isfinite(s0):
+            continue
+        pts = frames[f0].to_out(ref.surfaces[obs].sample_mm)
+        q = (pts - ref.centres[obs]) @ ref.axes[obs][:, :2]
+        lim = 0.7 * np.max(np.abs(q), axis=0)
+        pts = pts[np.all(np.abs(q) <= lim, axis=1)]
+        if len(pts) < 20:
+            continue
+        s_cur = float(s0)
+        for f in range(f0 + direction, -1 if direction < 0 else len(frames), direction):
+            fd = frames[f]
+            intr = fd.surfaces.intrinsics
+            moved = pts + (s_cur - s0) * u
+            cam = transform_points(moved, fd.rotation.T, -fd.rotation.T @ fd.translation)
+            front = cam[:, 2] > 1.0
+            uu = np.round(intr.fx * cam[:, 0] / np.maximum(cam[:, 2], 1.0) + intr.cx).astype(int)
+            vv = np.round(intr.fy * cam[:, 1] / np.maximum(cam[:, 2], 1.0) + intr.cy).astype(int)
+            ok = front & (uu >= 0) & (uu < intr.width) & (vv >= 0) & (vv < intr.height)
+            if ok.sum() < 0.3 * len(pts):
+                break
+            zm = np.asarray(fd.depth_mm[vv[ok], uu[ok]], np.float64)
+            good = (zm > 0) & np.isfinite(zm)
+            if good.sum() < 0.3 * len(pts):
+                break
+            ray = np.stack([(uu[ok][good] - intr.cx) / intr.fx, (vv[ok][good] - intr.cy) / intr.fy,
+                            np.ones(int(good.sum()))], axis=1) * zm[good][:, None]
+            seen = fd.to_out(ray)
+            d = project_on(seen - moved[ok][good], normal)
+            med = float(np.median(d))
+            near = np.abs(d - med) <= 2 * max_spread_mm
+            if near.sum() < 0.3 * len(pts):
+                break
+            med = float(np.median(d[near]))
+            spread = float(1.4826 * np.median(np.abs(d[near] - med)))
+            step = med / cos
+            if spread > max_spread_mm or abs(step) > max_step_mm:
+                break
+            s_cur += step
+            states[f] = s_cur
+
+
+def _beyond_hinge(pts: np.ndarray, a: np.ndarray, u: np.ndarray, box: Box, tol: float) -> np.ndarray:
+    """Points more than ``tol`` past the hinge line (a, u), on the side away from the part's centre."""
+    across = box.axes[:, 0] - (box.axes[:, 0] @ u) * u
+    across = unit(across)
+    side = 1.0 if float((box.centre - a) @ across) >= 0 else -1.0
+    return side * project_on(pts - a, across) < -tol
 
 
 def _grid_labels_at(fd: FrameData, uv: np.ndarray) -> np.ndarray:
@@ -942,10 +1187,13 @@ def _consistent_voxels(clouds: list[np.ndarray], states: list[float], voxel_mm: 
     uniq = [np.unique(k) for k in keys]
     st = np.asarray(states, float)
     span = float(np.ptp(st)) if len(st) else 0.0
+    # in how many clouds each voxel is occupied: a point recurs when its voxel is in two or more
+    all_keys, n_clouds = np.unique(np.concatenate(uniq), return_counts=True)
     out = []
     for i, k in enumerate(keys):
         others = [j for j in range(len(keys)) if j != i]
-        keep = np.isin(k, np.unique(np.concatenate([uniq[j] for j in others])))
+        pos = np.minimum(np.searchsorted(all_keys, k), len(all_keys) - 1)
+        keep = n_clouds[pos] >= 2
         if near_axis is not None and near_axis[i].any():
             far = [j for j in others if abs(st[j] - st[i]) >= 0.5 * span] or others
             near = near_axis[i]

@@ -71,6 +71,7 @@ class ArticulatedModeler(Modeler):
             if key in opts:
                 seg = replace(seg, **{key: type(getattr(seg, key))(opts[key])})
         self.segmentation = seg
+        self._fixed_step = "step" in opts
         self.matching = MatchParams()
         mp = ModelingParams()
         if "revolute_method" in opts:
@@ -84,12 +85,14 @@ class ArticulatedModeler(Modeler):
         self._infos: dict[str, CameraInfo] = {}
         self._depth_frame: str | None = None
         self._rays: RayGrid | None = None
-        self._frames: list[tuple[FrameSurfaces, np.ndarray]] = []
+        self._frames: list[tuple[FrameSurfaces, np.ndarray, int]] = []
+        self._posed_inputs: list[int] = []
         self._keep_every = 1
         self._seen = 0
         self._bad_frames: list[str] = []
         self._other_frames = 0
         self.last_model: ArticulatedModel | None = None
+        self.last_frames: list[FrameData] = []
 
     # ------------------------------------------------------------------ input
 
@@ -130,15 +133,24 @@ class ArticulatedModeler(Modeler):
             self._bad_frames.append(f"seq {msg.seq}: depth image of shape {depth_mm.shape} is not an image")
             return
         intr, _ = self.intrinsics_for(msg)
-        if self._rays is None or self._rays.intrinsics != intr or self._rays.step != self.segmentation.step:
-            self._rays = RayGrid(intr, self.segmentation.step)
-        fs = extract_surfaces(depth_mm, intr, self.segmentation, self._rays, msg.stamp_ns, msg.frame_id)
+        seg = self._segmentation_for(depth_mm.shape[1])
+        if self._rays is None or self._rays.intrinsics != intr or self._rays.step != seg.step:
+            self._rays = RayGrid(intr, seg.step)
+        fs = extract_surfaces(depth_mm, intr, seg, self._rays, msg.stamp_ns, msg.frame_id)
         keep = msg.depth if msg.encoding == "16UC1" else np.nan_to_num(depth_mm, nan=0.0)
-        self._frames.append((fs, keep))
+        self._frames.append((fs, keep, self._seen - 1))
         if len(self._frames) > self.max_frames:
             # a long sequence: keep every other frame from now on (tracking tolerates the larger steps)
             self._frames = self._frames[::2]
             self._keep_every *= 2
+
+    def _segmentation_for(self, width: int) -> SegmentationParams:
+        """Segmentation parameters for an image ``width`` pixels wide: the grid keeps about 320 columns
+        (step 2 at 640×480, every pixel at 320×240) unless the ``step`` option fixes it, and pixel sizes
+        (patches, smallest surface) stay those of a 640-wide image of the same field of view."""
+        seg = self.segmentation
+        step = seg.step if self._fixed_step else max(1, round(width / 320))
+        return replace(seg, step=step, pixel_scale=640.0 / max(width, 1))
 
     # ------------------------------------------------------------------ output
 
@@ -152,6 +164,7 @@ class ArticulatedModeler(Modeler):
             return [self.cannot_model(f"need at least 8 depth frames of the part being opened, found "
                                       f"{len(self._frames)}", frames=len(self._frames), notes=notes)]
         frames, out_frame = self._posed_frames(notes)
+        self.last_frames = frames
         if len(frames) < 8:
             return [self.cannot_model("fewer than 8 depth frames have a camera pose", frames=len(frames),
                                       notes=notes)]
@@ -178,22 +191,34 @@ class ArticulatedModeler(Modeler):
         tf = self.context.transforms
         posed: list[FrameData] = []
         missing = 0
-        for fs, depth in self._frames:
+        inputs: list[int] = []
+        for fs, depth, index in self._frames:
             try:
                 rigid = tf.lookup(WORLD, fs.frame_id, fs.stamp_ns)
             except LookupError:
                 missing += 1
                 continue
             posed.append(FrameData(fs, depth, rigid.rotation, rigid.translation * 1000.0))
-        if missing == 0:
-            return posed, WORLD
-        if len(posed) >= max(8, len(self._frames) // 2):
-            notes.append(f"{missing} frame(s) without a world pose of {self._depth_frame!r} dropped")
+            inputs.append(index)
+        if missing == 0 or len(posed) >= max(8, len(self._frames) // 2):
+            if missing:
+                notes.append(f"{missing} frame(s) without a world pose of {self._depth_frame!r} dropped")
+            self._posed_inputs = inputs
             return posed, WORLD
         frame = self._depth_frame or "camera"
         notes.append(f"no world pose of {frame!r} known: model reported in the camera frame {frame!r} "
                      "(assumes a still camera)")
-        return [FrameData(fs, depth, np.eye(3), np.zeros(3)) for fs, depth in self._frames], frame
+        self._posed_inputs = [index for _, _, index in self._frames]
+        return [FrameData(fs, depth, np.eye(3), np.zeros(3)) for fs, depth, _ in self._frames], frame
+
+    def frame_index(self, frame: int) -> int:
+        """Which depth image (0-based, in arrival order) the modelled frame ``frame`` was (after
+        :meth:`finish`)."""
+        return self._posed_inputs[frame]
+
+    def frame_surfaces(self, frame: int) -> FrameSurfaces:
+        """The surfaces extracted from the modelled frame ``frame`` (after :meth:`finish`)."""
+        return self.last_frames[frame].surfaces
 
     def _output(self, model: ArticulatedModel, result: dict[str, Any], frame: str, stamp: int) -> ModelOutput:
         box = model.box
