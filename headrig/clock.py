@@ -28,6 +28,22 @@ def monotonic_ns() -> int:
     return time.monotonic_ns()
 
 
+def monotonic_to_unix_offset_ns(tries: int = 5) -> int:
+    """``now_ns() - monotonic_ns()``, read so that a preemption between the two clock reads cannot skew it.
+
+    Each try brackets one UNIX read between two monotonic reads; the tightest bracket wins. Used to put
+    kernel CLOCK_MONOTONIC event times (evdev) on the UNIX clock of every ``stamp_ns``.
+    """
+    best_width, best = None, 0
+    for _ in range(max(1, tries)):
+        m0 = time.monotonic_ns()
+        unix = time.time_ns()
+        m1 = time.monotonic_ns()
+        if best_width is None or m1 - m0 < best_width:
+            best_width, best = m1 - m0, unix - (m0 + m1) // 2
+    return best
+
+
 class CounterUnwrapper:
     """Turns a wrapping device counter (``modulus`` = 2**bits) into a monotonically increasing integer.
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 from headrig.bus import Bus
-from headrig.clock import monotonic_ns, now_ns
+from headrig.clock import monotonic_to_unix_offset_ns
 from headrig.config import DeviceConfig
 from headrig.device import Device
 from headrig.drivers.remote import protocol
@@ -157,7 +157,7 @@ class RemoteDevice(Device):
             self._handle(self._streams[key], data, arrival)
 
     def _handle(self, stream: _Stream, data: bytes, arrival_ns: int) -> None:
-        offset = now_ns() - monotonic_ns() if self._monotonic_stamps else 0
+        offset = monotonic_to_unix_offset_ns() if self._monotonic_stamps else 0
         for decoded in stream.decoder.feed(data):
             if not decoded.valid or decoded.event is None:
                 self.count_error("protocol", f"{self.name}: {decoded.error}")

@@ -72,7 +72,8 @@ def run_replay(args: argparse.Namespace) -> tuple[Any, Any]:
     from headrig.replay import Replay
 
     bus = Bus(backpressure=True)
-    session = ModelingSession(bus=None, forced_modes=tuple(args.modeler))
+    # --modeler replaces mode following: the user asked for these modelers over the whole log
+    session = ModelingSession(bus=None, forced_modes=tuple(args.modeler), follow_mode_changes=not args.modeler)
     writer = McapLogWriter(args.record, fsync=False) if args.record else None
     live = None
     if args.live:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 import numpy as np
 import pytest
 
@@ -40,3 +41,11 @@ def test_model_keeps_nanosecond_precision_at_unix_times() -> None:
     # exact to the nanosecond (a float64 offset would round these to multiples of 256 ns)
     assert est.to_host_ns(5_000_000) == host0 + 5_000_007
     assert est.to_host_ns(5_000_001) == host0 + 5_000_008
+
+
+def test_monotonic_to_unix_offset_is_read_without_preemption_skew() -> None:
+    from headrig.clock import monotonic_to_unix_offset_ns
+
+    offsets = [monotonic_to_unix_offset_ns() for _ in range(50)]
+    assert max(offsets) - min(offsets) < 1_000_000  # 1 ms: the two clocks only drift by NTP slewing
+    assert abs(offsets[0] - (time.time_ns() - time.monotonic_ns())) < 1_000_000_000
