@@ -195,9 +195,13 @@ def _below_something(rays: ScanRays, floor: np.ndarray, height: float, xy: np.nd
     above = pts[(z > height + 60.0) & (z < height + 1500.0), :2]
     if not len(above) or not len(xy):
         return np.zeros(len(xy), bool)
-    cells = {(int(a), int(b)) for a, b in np.floor(above / cell_mm)}
-    keys = np.floor(xy / cell_mm).astype(int)
-    return np.array([(int(a), int(b)) in cells for a, b in keys], bool)
+    return np.isin(_cell_keys(xy, cell_mm), _cell_keys(above, cell_mm))
+
+
+def _cell_keys(xy: np.ndarray, cell_mm: float) -> np.ndarray:
+    """One int64 per 2-D grid cell of each point (cells within ±2^31 of the origin: ±10^8 km at 50 mm)."""
+    cells = np.floor(xy / cell_mm).astype(np.int64)
+    return (cells[:, 0] << 32) + cells[:, 1]
 
 
 def _flat_along_scan(rays: ScanRays, max_slope: float = 0.35) -> np.ndarray:
