@@ -427,23 +427,27 @@ class _RaySet:
     def crossings(self, wall: _Wall, scan_offsets: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Every ray that reaches the wall's plane from inside: where (s along, z above the scan's floor) and
         what it returned. ``scan_offsets``: the plane's offset per scan (default: the wall's)."""
-        o = wall.aligned(self.origin)
-        d = wall.aligned(self.direction)
-        d_axis = d[:, wall.axis] * wall.sign               # > 0: moving outward, toward the wall
+        # the axis across the wall first, everything else only for the rays that reach the plane
+        across, along = wall.rot[:, wall.axis], wall.rot[:, wall.other]
+        o_axis = self.origin[:, :2] @ across
+        d_across = self.direction[:, :2] @ across
+        d_axis = d_across * wall.sign                      # > 0: moving outward, toward the wall
         plane = wall.offset if scan_offsets is None else scan_offsets[self.scan]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (plane - o[:, wall.axis]) / d[:, wall.axis]
-        ok = (d_axis > 0.05) & (t > 0) & (t < self.range_max)
+            t = (plane - o_axis) / d_across
         rng = self.range
-        measured = np.isfinite(rng) | np.isposinf(rng)
-        ok &= measured
-        t = t[ok]
-        s = o[ok, wall.other] + t * d[ok, wall.other]
-        z = self.origin[ok, 2] + t * self.direction[ok, 2] - self.floor_z[self.scan[ok]]
-        r = np.where(np.isfinite(rng[ok]), rng[ok] - t, np.inf)
-        return {"s": s, "z": z, "r": r, "sigma": np.maximum(self.sigma[ok], 10.0), "d_along": d[ok, wall.other],
-                "d_z": self.direction[ok, 2], "d_axis": d_axis[ok], "horizontal": self.horizontal[ok], "t": t,
-                "stamp": self.stamp[ok], "scan": self.scan[ok], "index": np.flatnonzero(ok)}
+        # a measurement (a return or +inf, nothing in range), not NaN
+        ok = (d_axis > 0.05) & (t > 0) & (t < self.range_max) & ~np.isnan(rng) & ~np.isneginf(rng)
+        idx = np.flatnonzero(ok)
+        t = t[idx]
+        origin, direction, scan = self.origin[idx], self.direction[idx], self.scan[idx]
+        d_along = direction[:, :2] @ along
+        s = origin[:, :2] @ along + t * d_along
+        z = origin[:, 2] + t * direction[:, 2] - self.floor_z[scan]
+        r = rng[idx] - t            # +inf stays +inf
+        return {"s": s, "z": z, "r": r, "sigma": np.maximum(self.sigma[idx], 10.0), "d_along": d_along,
+                "d_z": direction[:, 2], "d_axis": d_axis[idx], "horizontal": self.horizontal[idx], "t": t,
+                "stamp": self.stamp[idx], "scan": scan, "index": idx}
 
 
 def _gaps(c: dict[str, np.ndarray], bin_mm: float = 20.0) -> list[tuple[float, float, float]]:
@@ -500,12 +504,17 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
     starts = np.arange(t0, max(t1 - window_ns, t0) + 1, window_ns // 2)   # full, half-overlapping windows
     per_window: list[tuple[int, _Wall, float, float, float]] = []
     crossings = {name: rays.crossings(w) for name, w in walls.items()}
+    # each wall's crossings in time order (what _gaps reads), so that a window is a slice
+    by_time = {}
+    for name, c in crossings.items():
+        order = np.argsort(c["stamp"], kind="stable")
+        by_time[name] = {k: c[k][order] for k in ("stamp", "s", "z", "r", "sigma")}
     for ws in starts:
-        for name, c in crossings.items():
-            m = (c["stamp"] >= ws) & (c["stamp"] < ws + window_ns)
-            if np.count_nonzero(m) < 20:
+        for name, c in by_time.items():
+            a_i, b_i = np.searchsorted(c["stamp"], [ws, ws + window_ns], "left")
+            if b_i - a_i < 20:
                 continue
-            sub = {k: v[m] for k, v in c.items()}
+            sub = {k: v[a_i:b_i] for k, v in c.items()}
             for a, b, n in _gaps(sub):
                 per_window.append((int(ws), walls[name], a, b, n))
     if not per_window:

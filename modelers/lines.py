@@ -415,21 +415,20 @@ def _edge_costs(q: np.ndarray, r: np.ndarray, k: np.ndarray, sig: np.ndarray, ra
     if face.any():
         fi = np.flatnonzero(face)
         qf, kf, rf, sf, rtf, jw = q[fi], k[fi], rb[fi], sb[fi], rate[fi], j_wall[fi]
-        last = n_grid - 1
+        # grid value at an index in [-1, n_grid] (the ends repeated: the predicates below are masked there)
+        grid_ext = np.concatenate([grid, grid[-1:], grid[:1]])
 
         def at(j: np.ndarray) -> np.ndarray:
-            return grid[np.clip(j, 0, last)]
+            return grid_ext[j]
 
         # must meet the face within the wall (u/k * rate <= thickness): e in [q - thickness*k/rate, q)
         def must(j: np.ndarray) -> np.ndarray:
             return ((qf - at(j)) / kf) * rtf <= thickness
 
         j_must = np.minimum(np.searchsorted(grid, qf - thickness * kf / rtf, "left"), jw)
-        for _ in range(2):   # the exact float boundary (the estimate is off by rounding at most)
-            up = (j_must < jw) & ~must(j_must)
-            j_must = np.where(up, j_must + 1, j_must)
-            down = (j_must > 0) & must(j_must - 1) & (j_must - 1 < jw)
-            j_must = np.where(down, j_must - 1, j_must)
+        # the exact float boundary (the estimate is off by one rounding at most)
+        j_must = np.where((j_must < jw) & ~must(j_must), j_must + 1, j_must)
+        j_must = np.where((j_must > 0) & must(j_must - 1), j_must - 1, j_must)
         # there: the capped face misfit; a constant cap but near the predicted face
         step(j_must, jw, np.full(len(fi), cap))
         lo = np.maximum(np.searchsorted(grid, qf - kf * (rf + 3.0 * sf), "left") - 1, j_must)
@@ -447,11 +446,8 @@ def _edge_costs(q: np.ndarray, r: np.ndarray, k: np.ndarray, sig: np.ndarray, ra
 
         eligible = ~(rf * rtf > thickness)
         j_short = np.minimum(np.searchsorted(grid, qf - kf * (rf + 3.0 * sf), "left"), j_must)
-        for _ in range(2):
-            down = (j_short > 0) & ~short(j_short - 1)
-            j_short = np.where(down, j_short - 1, j_short)
-            up = (j_short < j_must) & short(j_short)
-            j_short = np.where(up, j_short + 1, j_short)
+        j_short = np.where((j_short > 0) & ~short(j_short - 1), j_short - 1, j_short)
+        j_short = np.where((j_short < j_must) & short(j_short), j_short + 1, j_short)
         step(np.zeros(np.count_nonzero(eligible), int), j_short[eligible], np.full(np.count_nonzero(eligible), cap))
     return np.cumsum(steps)[:n_grid] + out_sparse
 
