@@ -710,43 +710,32 @@ def _scan_shifts(cross: dict[str, np.ndarray], band: np.ndarray, s_raw: np.ndarr
     the common edges before pooling them removes that error from the width (the shifts are centred, so the
     opening's position keeps the scans' average).
     """
-    from headrig.modelers.lines import _edge_costs
+    from headrig.modelers.lines import _grouped_edge_costs
 
     taus = np.arange(-search, search + step / 2, step)
     shift = np.zeros(n_scans)
-    weight = np.zeros(n_scans)
     sel = np.flatnonzero(band)
     scans = cross["scan"][sel]
-    order = np.argsort(scans, kind="stable")
-    sel, scans = sel[order], scans[order]
-    bounds = np.flatnonzero(np.diff(scans)) + 1
-    for m in np.split(sel, bounds):
-        if len(m) == 0:
+    # every scan's cost curve over the shifts at once: one group per scan
+    total = np.zeros((n_scans, len(taus)))
+    used = np.zeros(n_scans)
+    for edge, sign in ((low, 1.0), (high, -1.0)):
+        if edge is None:
             continue
-        k = int(cross["scan"][m[0]])
-        total = np.zeros(len(taus))
-        used = 0
-        for edge, sign in ((low, 1.0), (high, -1.0)):
-            if edge is None:
-                continue
-            q = sign * s_raw[m]
-            near = np.abs(q - edge.position) < search + 40.0
-            if np.count_nonzero(near) < 3:
-                continue
-            mm = m[near]
-            # the scan's rays shifted by tau against the fixed edge = the edge moved by sign*tau
-            total += _edge_costs(sign * s_raw[mm], cross["r"][mm], -sign * cross["d_along"][mm],
-                                 cross["sigma"][mm], np.maximum(cross["d_axis"][mm], 1e-3),
-                                 edge.position + sign * taus, edge.thickness)
-            used += 1
-        if used == 0:
-            continue
-        i = int(np.argmin(total))
-        flat = np.flatnonzero(total <= total[i] + 0.5)
-        shift[k] = float(np.mean(taus[flat]))
-        weight[k] = used
-    if weight.sum() > 0:
-        shift[weight > 0] -= np.average(shift[weight > 0], weights=weight[weight > 0])
+        near = np.abs(sign * s_raw[sel] - edge.position) < search + 40.0
+        enough = np.bincount(scans[near], minlength=n_scans) >= 3
+        mm = sel[near & enough[scans]]
+        # the scan's rays shifted by tau against the fixed edge = the edge moved by sign*tau
+        total += _grouped_edge_costs(sign * s_raw[mm], cross["r"][mm], -sign * cross["d_along"][mm],
+                                     cross["sigma"][mm], np.maximum(cross["d_axis"][mm], 1e-3),
+                                     edge.position + sign * taus, edge.thickness, cross["scan"][mm], n_scans)
+        used += enough
+    seen = np.flatnonzero(used > 0)
+    if len(seen):
+        t = total[seen]
+        flat = t <= t.min(axis=1, keepdims=True) + 0.5
+        shift[seen] = (flat * taus).sum(axis=1) / flat.sum(axis=1)
+        shift[seen] -= np.average(shift[seen], weights=used[seen])
     return shift
 
 

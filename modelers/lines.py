@@ -380,57 +380,70 @@ def _edge_costs(q: np.ndarray, r: np.ndarray, k: np.ndarray, sig: np.ndarray, ra
                 grid: np.ndarray, thickness: float, cap: float = 9.0) -> np.ndarray:
     """Total misfit of the rays for each candidate edge in ``grid`` (see :func:`opening_edge`).
 
-    The same sums as :func:`_edge_costs_dense` without its G×N arrays: as a function of the edge position
-    each ray's misfit is constant but for steps (where the ray changes sides, starts or stops having to meet
-    the edge face, starts counting as stopped short) and a short stretch where its return is within 3σ of
-    the predicted face. Steps are accumulated by index (``searchsorted`` + ``cumsum``), the stretches are
-    evaluated point by point; O((N + G) log G) instead of O(N·G).
+    The same sums as :func:`_edge_costs_dense` without its G×N arrays (see :func:`_grouped_edge_costs`).
+    """
+    return _grouped_edge_costs(q, r, k, sig, rate, grid, thickness, None, 1, cap)[0]
+
+
+def _grouped_edge_costs(q: np.ndarray, r: np.ndarray, k: np.ndarray, sig: np.ndarray, rate: np.ndarray,
+                        grid: np.ndarray, thickness: float, group: np.ndarray | None, n_groups: int,
+                        cap: float = 9.0) -> np.ndarray:
+    """:func:`_edge_costs` of each group of rays (``group`` per ray in [0, n_groups)): n_groups×G.
+
+    As a function of the edge position each ray's misfit is constant but for steps (where the ray changes
+    sides, starts or stops having to meet the edge face, starts counting as stopped short) and a short
+    stretch where its return is within 3σ of the predicted face. Steps are accumulated by index
+    (``searchsorted`` + ``cumsum``), the stretches evaluated point by point: O((N + G) log G), not O(N·G).
     """
     grid = np.asarray(grid, dtype=float)
     n_grid = len(grid)
+    q = np.asarray(q, float)
+    gid = np.zeros(len(q), np.int64) if group is None else np.asarray(group, np.int64)
     if n_grid == 0 or len(q) == 0:
-        return np.zeros(n_grid)
+        return np.zeros((n_groups, n_grid))
     if n_grid > 1 and grid[0] > grid[-1]:
-        return _edge_costs(q, r, k, sig, rate, grid[::-1], thickness, cap)[::-1]
+        return _grouped_edge_costs(q, r, k, sig, rate, grid[::-1], thickness, gid, n_groups, cap)[:, ::-1]
     if cap > 9.0 or (n_grid > 1 and np.any(np.diff(grid) < 0)):
-        return _edge_costs_dense(q, r, k, sig, rate, grid, thickness, cap)
-    q, k, sb = np.asarray(q, float), np.asarray(k, float), np.asarray(sig, float)
+        return np.stack([_edge_costs_dense(q[gid == g], np.asarray(r)[gid == g], np.asarray(k)[gid == g],
+                                           np.asarray(sig)[gid == g], np.asarray(rate)[gid == g], grid,
+                                           thickness, cap) for g in range(n_groups)])
+    k, sb = np.asarray(k, float), np.asarray(sig, float)
     rb = np.where(np.isfinite(r), r, 1e9)
     rate = np.asarray(rate, float)
-    steps = np.zeros(n_grid + 1)
+    width = n_grid + 1
+    steps = np.zeros(n_groups * width)
 
-    def step(lo: np.ndarray, hi: np.ndarray, value: np.ndarray) -> None:
-        """Add ``value`` at grid indices [lo, hi) of each ray."""
-        steps[:] += np.bincount(lo, value, n_grid + 1) - np.bincount(hi, value, n_grid + 1)
+    def step(rays: np.ndarray | slice, lo: np.ndarray | int, hi: np.ndarray, value: np.ndarray | float) -> None:
+        """Add ``value`` at grid indices [lo, hi) of each of ``rays``."""
+        base = gid[rays] * width
+        vals = np.broadcast_to(value, base.shape)
+        steps[:] += (np.bincount(base + lo, vals, len(steps)) - np.bincount(base + hi, vals, len(steps)))
 
     # the wall side, u = q - e <= 0, is e >= q
     j_wall = np.searchsorted(grid, q, "left")
-    step(j_wall, np.full(len(q), n_grid), np.minimum((rb / sb) ** 2, cap))
+    step(slice(None), j_wall, np.full(len(q), n_grid), np.minimum((rb / sb) ** 2, cap))
     face = (k > 1e-6) if thickness > 0 else np.zeros(len(q), bool)
     # no face to meet: inside the opening the ray must not stop at the plane
-    plain = ~face
-    at_plane = np.minimum(np.maximum(3.0 - rb / sb, 0.0) ** 2, cap)
-    step(np.zeros(np.count_nonzero(plain), int), j_wall[plain], at_plane[plain])
-    out_sparse = np.zeros(n_grid)
-    if face.any():
-        fi = np.flatnonzero(face)
+    plain = np.flatnonzero(~face)
+    at_plane = np.minimum(np.maximum(3.0 - rb[plain] / sb[plain], 0.0) ** 2, cap)
+    step(plain, 0, j_wall[plain], at_plane)
+    out = np.zeros(n_groups * n_grid)
+    fi = np.flatnonzero(face)
+    if len(fi):
         qf, kf, rf, sf, rtf, jw = q[fi], k[fi], rb[fi], sb[fi], rate[fi], j_wall[fi]
         # grid value at an index in [-1, n_grid] (the ends repeated: the predicates below are masked there)
         grid_ext = np.concatenate([grid, grid[-1:], grid[:1]])
 
-        def at(j: np.ndarray) -> np.ndarray:
-            return grid_ext[j]
-
         # must meet the face within the wall (u/k * rate <= thickness): e in [q - thickness*k/rate, q)
         def must(j: np.ndarray) -> np.ndarray:
-            return ((qf - at(j)) / kf) * rtf <= thickness
+            return ((qf - grid_ext[j]) / kf) * rtf <= thickness
 
         j_must = np.minimum(np.searchsorted(grid, qf - thickness * kf / rtf, "left"), jw)
         # the exact float boundary (the estimate is off by one rounding at most)
         j_must = np.where((j_must < jw) & ~must(j_must), j_must + 1, j_must)
         j_must = np.where((j_must > 0) & must(j_must - 1), j_must - 1, j_must)
         # there: the capped face misfit; a constant cap but near the predicted face
-        step(j_must, jw, np.full(len(fi), cap))
+        step(fi, j_must, jw, cap)
         lo = np.maximum(np.searchsorted(grid, qf - kf * (rf + 3.0 * sf), "left") - 1, j_must)
         hi = np.minimum(np.searchsorted(grid, qf - kf * (rf - 3.0 * sf), "right") + 1, jw)
         span = np.maximum(hi - lo, 0)
@@ -439,17 +452,18 @@ def _edge_costs(q: np.ndarray, r: np.ndarray, k: np.ndarray, sig: np.ndarray, ra
             j = np.arange(int(span.sum())) - np.repeat(np.cumsum(span) - span, span) + np.repeat(lo, span)
             pred = (qf[ray] - grid[j]) / kf[ray]
             val = np.minimum(((rf[ray] - pred) / sf[ray]) ** 2, cap) - cap
-            out_sparse = np.bincount(j, val, n_grid)
+            out = np.bincount(gid[fi][ray] * n_grid + j, val, len(out))
+
         # beyond the wall's depth: a return short of the face but inside the wall is a (capped) misfit
         def short(j: np.ndarray) -> np.ndarray:
-            return rf < (qf - at(j)) / kf - 3.0 * sf
+            return rf < (qf - grid_ext[j]) / kf - 3.0 * sf
 
-        eligible = ~(rf * rtf > thickness)
         j_short = np.minimum(np.searchsorted(grid, qf - kf * (rf + 3.0 * sf), "left"), j_must)
         j_short = np.where((j_short > 0) & ~short(j_short - 1), j_short - 1, j_short)
         j_short = np.where((j_short < j_must) & short(j_short), j_short + 1, j_short)
-        step(np.zeros(np.count_nonzero(eligible), int), j_short[eligible], np.full(np.count_nonzero(eligible), cap))
-    return np.cumsum(steps)[:n_grid] + out_sparse
+        eligible = ~(rf * rtf > thickness)
+        step(fi[eligible], 0, j_short[eligible], cap)
+    return np.cumsum(steps.reshape(n_groups, width), axis=1)[:, :n_grid] + out.reshape(n_groups, n_grid)
 
 
 def _edge_costs_dense(q: np.ndarray, r: np.ndarray, k: np.ndarray, sig: np.ndarray, rate: np.ndarray,
