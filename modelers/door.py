@@ -529,13 +529,17 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
         if g[1] is ref[1]:
             by_start.setdefault(g[0], []).append(g)
     c_ref = crossings[ref[1].name]
+    # the rays that can tell an edge (at door height, not stopped in front of the wall), by time
+    usable = np.flatnonzero((c_ref["z"] > 250.0) & (c_ref["z"] < 1850.0) & (c_ref["r"] > -3.0 * c_ref["sigma"]))
+    usable = usable[np.argsort(c_ref["stamp"][usable], kind="stable")]
+    usable_stamp = c_ref["stamp"][usable]
     order = sorted(by_start, reverse=True)
     found: dict[int, tuple[tuple[int, _Wall, float, float, float], tuple[float | None, float | None]]] = {}
     for start in order:
         match = [g for g in by_start[start] if abs(g[2] - ref[2]) < 30.0 and abs(g[3] - ref[3]) < 30.0]
         if match:
-            in_window = (c_ref["stamp"] >= start) & (c_ref["stamp"] < start + window_ns)
-            found[start] = (match[0], _window_edges(c_ref, in_window, ref[2], ref[3]))
+            a_i, b_i = np.searchsorted(usable_stamp, [start, start + window_ns], "left")
+            found[start] = (match[0], _window_edges(c_ref, np.sort(usable[a_i:b_i]), ref[2], ref[3]))
     # the reference state: the median of the latest three windows' edges (one odd window cannot set it)
     latest = [found[start][1] for start in order if start in found][:3]
     seed: list[tuple[float | None, float | None]] = [
@@ -607,10 +611,10 @@ def _consistent(edges: tuple[float | None, float | None], accepted: list[tuple[f
     return False
 
 
-def _window_edges(c: dict[str, np.ndarray], m: np.ndarray, lo: float, hi: float
+def _window_edges(c: dict[str, np.ndarray], band: np.ndarray, lo: float, hi: float
                   ) -> tuple[float | None, float | None]:
-    """Both side edges from one window's rays (None where not measured), near the coarse ones."""
-    band = m & (c["z"] > 250.0) & (c["z"] < 1850.0) & (c["r"] > -3.0 * c["sigma"])
+    """Both side edges from one window's usable rays (indices into ``c``: at door height, not stopped in
+    front of the wall), None where not measured, near the coarse ones."""
     out: list[float | None] = []
     for sign, coarse in ((1.0, lo), (-1.0, hi)):
         e = opening_edge(sign * c["s"][band], c["r"][band], -sign * c["d_along"][band], c["sigma"][band],

@@ -246,8 +246,14 @@ def scans_to_rays(scans: Sequence[LaserScan], poses: PoseSource) -> ScanRays:
     frac = beam_idx / np.maximum(n_beams[scan_idx] - 1, 1)
     local = np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])
     rotated = _rodrigues(local, frac[:, None] * rel_rotvec[scan_idx])
-    direction = np.einsum("nij,nj->ni", r0[scan_idx], rotated)
-    origin = t0[scan_idx] + frac[:, None] * (t1 - t0)[scan_idx]
+    if len(set(n_beams.tolist())) == 1:
+        # scans of one length: one batched product per scan instead of a 3×3 matrix gathered per beam
+        n = int(n_beams[0])
+        direction = np.matmul(rotated.reshape(s_count, n, 3), np.transpose(r0, (0, 2, 1))).reshape(-1, 3)
+        origin = (t0[:, None, :] + frac.reshape(s_count, n, 1) * (t1 - t0)[:, None, :]).reshape(-1, 3)
+    else:
+        direction = np.einsum("nij,nj->ni", r0[scan_idx], rotated)
+        origin = t0[scan_idx] + frac[:, None] * (t1 - t0)[scan_idx]
     return ScanRays(frame, starts, scan_idx, beam_idx, angles, ranges, origin, direction, r0, t0, source,
                     np.array([s.range_max_mm for s in scans], dtype=float))
 
