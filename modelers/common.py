@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from headrig.messages import ImuSample, LaserScan, MagneticField, Marker
-from headrig.modelers.lines import range_sigma_mm, rotation_2d, split_and_merge
+from headrig.modelers.lines import range_sigma_mm, rotation_2d, split_and_merge_scans
 from headrig.modelers.scans import ScanRays, scan_plane_points
 
 WALL_NAMES = ("x0", "x1", "y0", "y1")
@@ -76,6 +76,7 @@ def scan_segments(rays: ScanRays, scans: Sequence[int] | None = None, min_length
     out: list[Segment3D] = []
     slices = rays.scan_slices()
     wanted = range(len(slices)) if scans is None else scans
+    inputs, kept = [], []
     for s in wanted:
         sl = slices[s]
         valid = np.flatnonzero(np.isfinite(rays.range_mm[sl])) + sl.start
@@ -84,8 +85,10 @@ def scan_segments(rays: ScanRays, scans: Sequence[int] | None = None, min_length
         pts2 = scan_plane_points(rays, sl)
         rng = rays.range_mm[valid]
         sig = range_sigma_mm(rng)
-        segs = split_and_merge(pts2, rng, rays.angle_rad[valid], sig, min_points=min_points,
-                               min_length_mm=min_length_mm)
+        inputs.append((pts2, rng, rays.angle_rad[valid], sig))
+        kept.append((s, valid))
+    found = split_and_merge_scans(inputs, min_points=min_points, min_length_mm=min_length_mm)
+    for (pts2, rng, _ang, sig), (s, valid), segs in zip(inputs, kept, found):
         world = rays.origin_mm[valid] + rng[:, None] * rays.direction[valid]
         for seg in segs:
             part = slice(seg.start, seg.stop)

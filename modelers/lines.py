@@ -20,6 +20,7 @@ All lengths are millimetres. Noise follows the URG-04LX specification unless tol
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -214,6 +215,71 @@ def _segment_from(points: np.ndarray, sigma_mm: np.ndarray, a: int, b: int, robu
     return Segment(a, b, fit, p0, p1)
 
 
+def _fit_lines(x: np.ndarray, y: np.ndarray, w: np.ndarray, seg: np.ndarray, n_segs: int
+               ) -> tuple[np.ndarray, ...]:
+    """:func:`fit_line` of many point sets at once (``seg`` per point): centroids, normals, offsets, rms."""
+    wsum = np.bincount(seg, w, n_segs)
+    cx = np.bincount(seg, w * x, n_segs) / wsum
+    cy = np.bincount(seg, w * y, n_segs) / wsum
+    dx, dy = x - cx[seg], y - cy[seg]
+    sxx = np.bincount(seg, w * dx * dx, n_segs) / wsum
+    sxy = np.bincount(seg, w * dx * dy, n_segs) / wsum
+    syy = np.bincount(seg, w * dy * dy, n_segs) / wsum
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    nx, ny = -np.sin(theta), np.cos(theta)
+    offset = nx * cx + ny * cy
+    flip = offset < 0                  # the canonical sign of fit_line: the normal away from the sensor
+    nx, ny, offset = np.where(flip, -nx, nx), np.where(flip, -ny, ny), np.abs(offset)
+    minor = np.maximum(0.5 * (sxx + syy) - np.hypot(0.5 * (sxx - syy), sxy), 0.0)
+    return cx, cy, nx, ny, offset, np.sqrt(minor)
+
+
+def _segments_from(points: np.ndarray, sigma_mm: np.ndarray, spans: list[tuple[int, int]], robust: bool
+                   ) -> list[Segment]:
+    """:func:`_segment_from` of every span ``[a, b)`` at once (one weighted TLS fit each, or with one
+    Tukey reweighting when ``robust``); the end points are the first and last inlier on the line."""
+    if not spans:
+        return []
+    bounds = np.array(spans, dtype=np.int64)
+    lengths = bounds[:, 1] - bounds[:, 0]
+    n_segs = len(spans)
+    seg = np.repeat(np.arange(n_segs), lengths)
+    idx = np.arange(int(lengths.sum())) - np.repeat(np.cumsum(lengths) - lengths, lengths) + bounds[seg, 0]
+    x, y, sig = points[idx, 0], points[idx, 1], sigma_mm[idx]
+    w = 1.0 / sig**2
+    cx, cy, nx, ny, off, rms = _fit_lines(x, y, w, seg, n_segs)
+    if robust:
+        u = (x * nx[seg] + y * ny[seg] - off[seg]) / (4.0 * sig)
+        tukey = np.where(np.abs(u) < 1.0, (1.0 - u**2) ** 2, 0.0)
+        refit = np.bincount(seg, tukey > 0, n_segs) >= 2
+        w = np.where(refit[seg], tukey / sig**2, w)
+        cx2, cy2, nx2, ny2, off2, rms2 = _fit_lines(x, y, w, seg, n_segs)
+        cx, cy, nx, ny, off, rms = (np.where(refit, new, old) for new, old in
+                                    zip((cx2, cy2, nx2, ny2, off2, rms2), (cx, cy, nx, ny, off, rms)))
+        inlier = w > 0
+    else:
+        inlier = np.abs(x * nx[seg] + y * ny[seg] - off[seg]) < 3.0 * sig
+    pos = np.arange(len(idx))
+    first = np.full(n_segs, len(idx))
+    last = np.full(n_segs, -1)
+    np.minimum.at(first, seg[inlier], pos[inlier])
+    np.maximum.at(last, seg[inlier], pos[inlier])
+    starts = np.cumsum(lengths) - lengths
+    none = last < 0                    # no inlier: the span's first and last point
+    first = np.where(none, starts, first)
+    last = np.where(none, starts + lengths - 1, last)
+    out = []
+    for i in range(n_segs):
+        normal = np.array([nx[i], ny[i]])
+        fit = LineFit(np.array([cx[i], cy[i]]), np.array([-ny[i], nx[i]]), normal, float(off[i]),
+                      float(rms[i]), int(lengths[i]))
+        p_first, p_last = points[idx[first[i]]], points[idx[last[i]]]
+        p0 = p_first - (float(p_first @ normal) - fit.offset) * normal
+        p1 = p_last - (float(p_last @ normal) - fit.offset) * normal
+        out.append(Segment(int(bounds[i, 0]), int(bounds[i, 1]), fit, p0, p1))
+    return out
+
+
 def split_and_merge(points: np.ndarray, ranges_mm: np.ndarray, beam_angle_rad: np.ndarray,
                     sigma_mm: np.ndarray | None = None, k_split: float = 3.0, min_points: int = 6,
                     min_length_mm: float = 100.0, merge_angle_deg: float = 3.0,
@@ -226,45 +292,133 @@ def split_and_merge(points: np.ndarray, ranges_mm: np.ndarray, beam_angle_rad: n
     order, each with at least ``min_points`` points and ``min_length_mm`` length. ``robust`` refits the
     final segments with Tukey reweighting (otherwise one weighted TLS fit each).
     """
-    pts = np.asarray(points, dtype=float)
-    rng = np.asarray(ranges_mm, dtype=float)
-    sig = range_sigma_mm(rng) if sigma_mm is None else np.asarray(sigma_mm, dtype=float)
-    if len(pts) < min_points:
-        return []
-    cuts = breakpoints(pts, rng, np.asarray(beam_angle_rad, dtype=float), sig)
-    bounds = np.concatenate([[0], cuts, [len(pts)]]).astype(int)
-    pieces: list[tuple[int, int, int]] = []
-    for run_id in range(len(bounds) - 1):
-        run: list[tuple[int, int]] = []
-        _split(pts, sig, int(bounds[run_id]), int(bounds[run_id + 1]), k_split, min_points, run)
-        run.sort()
-        pieces.extend((run_id, x, y) for x, y in run)
-    if not pieces:
-        return []
-    moments = _Moments(pts, 1.0 / sig**2)
-    sig2_cum = np.concatenate([[0.0], np.cumsum(sig**2)])
-    # Merge neighbours of one run (no breakpoint between them) that are one line within the noise.
-    merged: list[tuple[int, int, int, float]] = []     # run, a, b, theta
-    cos_limit = math.cos(math.radians(merge_angle_deg))
-    for run_id, a, b in pieces:
-        theta = moments.fit(a, b)[2]
-        if merged and merged[-1][0] == run_id:
-            _, pa, _, ptheta = merged[-1]
-            if abs(math.cos(theta - ptheta)) > cos_limit:
-                _, _, jtheta, jrms, _ = moments.fit(pa, b)
-                noise = math.sqrt((sig2_cum[b] - sig2_cum[pa]) / (b - pa))
-                if jrms < 1.2 * noise:
-                    merged[-1] = (run_id, pa, b, jtheta)
-                    continue
-        merged.append((run_id, a, b, theta))
-    out = []
-    for _, a, b, _ in merged:
-        if b - a < min_points:
+    return split_and_merge_scans([(points, ranges_mm, beam_angle_rad, sigma_mm)], k_split, min_points,
+                                 min_length_mm, merge_angle_deg, robust)[0]
+
+
+def split_and_merge_scans(scans: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]],
+                          k_split: float = 3.0, min_points: int = 6, min_length_mm: float = 100.0,
+                          merge_angle_deg: float = 3.0, robust: bool = True) -> list[list[Segment]]:
+    """:func:`split_and_merge` of many scans, each ``(points, ranges_mm, beam_angle_rad, sigma_mm)``.
+
+    The splitting runs level by level over every run of every scan at once and the final fits are one
+    vectorised pass, so the cost per scan is a few array operations, not a Python loop per segment.
+    Segment indices are into each scan's own points.
+    """
+    prepared = []
+    for points, ranges_mm, beam_angle_rad, sigma_mm in scans:
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        rng = np.asarray(ranges_mm, dtype=float)
+        sig = range_sigma_mm(rng) if sigma_mm is None else np.asarray(sigma_mm, dtype=float)
+        prepared.append((pts, rng, np.asarray(beam_angle_rad, dtype=float), sig))
+    sizes = np.array([len(p[0]) for p in prepared], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    runs: list[tuple[int, int]] = []
+    run_scan: list[int] = []
+    for i, (pts, rng, ang, sig) in enumerate(prepared):
+        if len(pts) < min_points:
             continue
-        seg = _segment_from(pts, sig, a, b, robust)
+        cuts = breakpoints(pts, rng, ang, sig)
+        bounds = np.concatenate([[0], cuts, [len(pts)]]).astype(np.int64) + offsets[i]
+        runs += list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+        run_scan += [i] * (len(bounds) - 1)
+    out: list[list[Segment]] = [[] for _ in prepared]
+    if not runs:
+        return out
+    all_pts = np.concatenate([p[0] for p in prepared])
+    all_sig = np.concatenate([p[3] for p in prepared])
+    leaves = _split_all(all_pts, all_sig, np.array(runs, dtype=np.int64), k_split, min_points)
+    # leaves in scan order, each with its run (runs are disjoint and ordered)
+    run_starts = np.array([r[0] for r in runs], dtype=np.int64)
+    leaf_run = np.searchsorted(run_starts, leaves[:, 0], "right") - 1
+    cos_limit = math.cos(math.radians(merge_angle_deg))
+    spans: list[tuple[int, int]] = []
+    span_scan: list[int] = []
+    leaf_scan = np.asarray(run_scan, dtype=np.int64)[leaf_run]
+    bounds_by_scan = np.searchsorted(leaf_scan, np.arange(len(prepared) + 1), "left")
+    for i, (pts, _rng, _ang, sig) in enumerate(prepared):
+        lo_leaf, hi_leaf = int(bounds_by_scan[i]), int(bounds_by_scan[i + 1])
+        if lo_leaf == hi_leaf:
+            continue
+        base = int(offsets[i])
+        moments = _Moments(pts, 1.0 / sig**2)
+        sig2_cum = np.concatenate([[0.0], np.cumsum(sig**2)])
+        # Merge neighbours of one run (no breakpoint between them) that are one line within the noise.
+        merged: list[tuple[int, int, int, float]] = []     # run, a, b, theta
+        for run_id, a, b in zip(leaf_run[lo_leaf:hi_leaf].tolist(), (leaves[lo_leaf:hi_leaf, 0] - base).tolist(),
+                                (leaves[lo_leaf:hi_leaf, 1] - base).tolist()):
+            theta = moments.fit(a, b)[2]
+            if merged and merged[-1][0] == run_id:
+                _, pa, _, ptheta = merged[-1]
+                if abs(math.cos(theta - ptheta)) > cos_limit:
+                    _, _, jtheta, jrms, _ = moments.fit(pa, b)
+                    noise = math.sqrt((sig2_cum[b] - sig2_cum[pa]) / (b - pa))
+                    if jrms < 1.2 * noise:
+                        merged[-1] = (run_id, pa, b, jtheta)
+                        continue
+            merged.append((run_id, a, b, theta))
+        for _, a, b, _ in merged:
+            if b - a >= min_points:
+                spans.append((a + base, b + base))
+                span_scan.append(i)
+    for seg, i in zip(_segments_from(all_pts, all_sig, spans, robust), span_scan):
         if seg.length_mm >= min_length_mm:
-            out.append(seg)
+            base = int(offsets[i])
+            out[i].append(Segment(seg.start - base, seg.stop - base, seg.fit, seg.p0, seg.p1))
     return out
+
+
+def _split_all(points: np.ndarray, sigma_mm: np.ndarray, runs: np.ndarray, k_split: float, min_points: int
+               ) -> np.ndarray:
+    """The split step of :func:`_split` for many runs at once, level by level: K×2 leaf spans [a, b),
+    sorted. A span splits at its point farthest off the chord (smoothed over 5, in noise units) when that
+    exceeds ``k_split``; both halves keep the split point."""
+    leaves = []
+    active = runs[(runs[:, 1] - runs[:, 0]) >= min_points]
+    root5 = math.sqrt(5.0)
+    while len(active):
+        a, b = active[:, 0], active[:, 1]
+        n = b - a
+        # chord through the mean of the first and last three points: one noisy end point would tilt it
+        e = np.minimum(3, n // 4)
+        e = np.where(e == 0, 1, e)
+        p = points[a].copy()
+        q = points[b - e].copy()
+        for k in (1, 2):
+            more = (e > k)[:, None]
+            p = p + np.where(more, points[np.minimum(a + k, b - 1)], 0.0)
+            q = q + np.where(more, points[np.minimum(b - e + k, b - 1)], 0.0)
+        p, q = p / e[:, None], q / e[:, None]
+        chord = q - p
+        norm = np.hypot(chord[:, 0], chord[:, 1])
+        span_id = np.repeat(np.arange(len(a)), n)
+        starts = np.cumsum(n) - n
+        local = np.arange(int(n.sum())) - np.repeat(starts, n)
+        idx = local + a[span_id]
+        dx = points[idx, 0] - p[span_id, 0]
+        dy = points[idx, 1] - p[span_id, 1]
+        tiny = norm < 1e-9
+        safe = np.where(tiny, 1.0, norm)
+        dist = np.where(tiny[span_id], np.hypot(dx, dy),
+                        np.abs((dx * -chord[span_id, 1] + dy * chord[span_id, 0]) / safe[span_id]))
+        # A corner is a run of points off the chord, noise is point by point: test the distance averaged
+        # over 5 neighbours against its own (√5 smaller) noise, so one 3-sigma return does not split a wall.
+        padded = np.concatenate([[0.0, 0.0], dist, [0.0, 0.0]])
+        window = np.lib.stride_tricks.sliding_window_view(padded, 5)
+        smooth = window.sum(axis=1) / 5.0
+        end = (local < 2) | (local >= n[span_id] - 2) | (n[span_id] < 5)
+        smooth = np.where(end, dist, smooth)
+        ratio = smooth / (k_split * sigma_mm[idx] / root5)
+        best = np.maximum.reduceat(ratio, starts)
+        at_best = ratio == best[span_id]
+        i = np.minimum.reduceat(np.where(at_best, local, np.iinfo(np.int64).max), starts)
+        split = (best > 1.0) & (i > 0) & (i < n - 1)
+        leaves.append(active[~split])
+        cut = a[split] + i[split]
+        children = np.concatenate([np.column_stack([cut, b[split]]), np.column_stack([a[split], cut + 1])])
+        active = children[(children[:, 1] - children[:, 0]) >= min_points]
+    out = np.concatenate(leaves) if leaves else np.zeros((0, 2), np.int64)
+    return out[np.lexsort((out[:, 1], out[:, 0]))]
 
 
 # --------------------------------------------------------------------------- 1-D edges

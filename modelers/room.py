@@ -43,7 +43,7 @@ from headrig.modelers.common import (
     surface_height_mm,
     text_marker,
 )
-from headrig.modelers.lines import dominant_axis_angle, range_sigma_mm, rotation_2d, split_and_merge
+from headrig.modelers.lines import dominant_axis_angle, range_sigma_mm, rotation_2d, split_and_merge_scans
 from headrig.modelers.scans import PoseSource, PoseUnavailable, ScanRays, classify_scans, evenly, rays_for
 
 #: most scans used to find the walls, and to refine them (spread evenly over the session)
@@ -211,6 +211,7 @@ def world_segments(rays: ScanRays, scans: np.ndarray) -> list[WallSegment]:
     """Split-and-merge segments of the given horizontal scans, in world x/y."""
     out: list[WallSegment] = []
     slices = rays.scan_slices()
+    inputs, origins, used = [], [], []
     for s in scans:
         sl = slices[int(s)]
         valid = np.flatnonzero(np.isfinite(rays.range_mm[sl])) + sl.start
@@ -219,9 +220,13 @@ def world_segments(rays: ScanRays, scans: np.ndarray) -> list[WallSegment]:
         rng = rays.range_mm[valid]
         pts = (rays.origin_mm[valid] + rng[:, None] * rays.direction[valid])[:, :2]
         origin = rays.start_origin_mm[int(s), :2]
-        for seg in split_and_merge(pts - origin, rng, rays.angle_rad[valid], range_sigma_mm(rng),
-                                   min_length_mm=300.0, min_points=8, robust=False):
-            out.append(WallSegment(seg.fit.normal, seg.p0 + origin, seg.p1 + origin, origin, int(s)))
+        inputs.append((pts - origin, rng, rays.angle_rad[valid], range_sigma_mm(rng)))
+        origins.append(origin)
+        used.append(int(s))
+    found = split_and_merge_scans(inputs, min_length_mm=300.0, min_points=8, robust=False)
+    for segs, origin, s in zip(found, origins, used):
+        for seg in segs:
+            out.append(WallSegment(seg.fit.normal, seg.p0 + origin, seg.p1 + origin, origin, s))
     return out
 
 
