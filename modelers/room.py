@@ -303,10 +303,29 @@ def refine_rectangle(rays: ScanRays, yaw: float, walls: dict[str, float], iterat
     n_scans = rays.scan_count
     offsets = dict(walls)
     result: dict[str, Any] = {}
+    # Each wall's candidates are looked for among the beams near it under the yaw and offsets the subset
+    # was taken with (a margin wider than any move since): the same beams as testing all, at a fraction
+    # of the cost. The subset is taken again if the yaw or an offset moved too far.
+    reach = float(max(np.abs(pts_w).max(initial=0.0), np.abs(org_w).max(initial=0.0))) * math.sqrt(2.0)
+    margin = 200.0
+    near: dict[str, np.ndarray] = {}
+    near_pose: tuple[float, dict[str, float]] | None = None
+    widest = np.maximum(4.0 * sigma, 150.0)
     for it in range(iterations + 1):
         rot = rotation_2d(-yaw)
-        q = pts_w @ rot.T
-        o = org_w @ rot.T
+        if near_pose is None or (reach * abs(yaw - near_pose[0])
+                                 + max(abs(offsets[w] - near_pose[1][w]) for w in WALL_NAMES)) > margin / 2:
+            q_all, o_all = pts_w @ rot.T, org_w @ rot.T
+            for name in WALL_NAMES:
+                axis = 0 if name[0] == "x" else 1
+                other = 1 - axis
+                sign = 1.0 if name[1] == "1" else -1.0
+                perp = ("y0", "y1") if axis == 0 else ("x0", "x1")
+                c = offsets[name]
+                near[name] = np.flatnonzero(
+                    (np.abs(q_all[:, axis] - c) < widest + margin) & (q_all[:, other] > offsets[perp[0]] - margin)
+                    & (q_all[:, other] < offsets[perp[1]] + margin) & (sign * (c - o_all[:, axis]) > 300.0 - margin))
+            near_pose = (yaw, dict(offsets))
         per_wall: dict[str, dict[str, np.ndarray]] = {}
         slopes: list[tuple[float, float]] = []
         for _k, name in enumerate(WALL_NAMES):
@@ -316,15 +335,19 @@ def refine_rectangle(rays: ScanRays, yaw: float, walls: dict[str, float], iterat
             perp = ("y0", "y1") if axis == 0 else ("x0", "x1")
             lo, hi = offsets[perp[0]] + 150.0, offsets[perp[1]] - 150.0
             c = offsets[name]
-            band = np.maximum(4.0 * sigma, 150.0 if it == 0 else 80.0)
+            sub = near[name]
+            q = pts_w[sub] @ rot.T
+            o = org_w[sub] @ rot.T
+            band = np.maximum(4.0 * sigma[sub], 150.0 if it == 0 else 80.0)
             cand = ((np.abs(q[:, axis] - c) < band) & (q[:, other] > lo) & (q[:, other] < hi)
                     & (sign * (c - o[:, axis]) > 300.0))
-            idx = np.flatnonzero(cand)
+            idx = sub[cand]
+            q = q[cand]
             if len(idx) < 10:
                 return None
             g = scan[idx]
-            x = q[idx, axis]
-            y = q[idx, other]
+            x = q[:, axis]
+            y = q[:, other]
             s2 = sigma[idx] ** 2
             # per-scan offset, Tukey-reweighted around that scan's own estimate (pose errors differ by scan)
             m = np.full(n_scans, c)
