@@ -427,26 +427,33 @@ class _RaySet:
     def crossings(self, wall: _Wall, scan_offsets: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Every ray that reaches the wall's plane from inside: where (s along, z above the scan's floor) and
         what it returned. ``scan_offsets``: the plane's offset per scan (default: the wall's)."""
-        # the axis across the wall first, everything else only for the rays that reach the plane
-        across, along = wall.rot[:, wall.axis], wall.rot[:, wall.other]
-        o_axis = self.origin[:, :2] @ across
-        d_across = self.direction[:, :2] @ across
-        d_axis = d_across * wall.sign                      # > 0: moving outward, toward the wall
-        plane = wall.offset if scan_offsets is None else scan_offsets[self.scan]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (plane - o_axis) / d_across
+        # the axis across the wall first (per wall direction, kept), the rest only for rays reaching the plane
+        key = (wall.axis, wall.sign, float(wall.yaw))
+        cached = getattr(self, "_toward", {}).get(key)
+        if cached is None:
+            across = wall.rot[:, wall.axis]
+            d_axis_all = (self.direction[:, :2] @ across) * wall.sign   # > 0: moving outward, toward the wall
+            # a measurement (a return or +inf, nothing in range), not NaN
+            toward = np.flatnonzero((d_axis_all > 0.05) & ~np.isnan(self.range) & ~np.isneginf(self.range))
+            cached = (toward, self.origin[toward, :2] @ across, d_axis_all[toward])
+            if not hasattr(self, "_toward"):
+                self._toward: dict[tuple[int, float, float], tuple[np.ndarray, ...]] = {}
+            self._toward[key] = cached
+        toward, o_axis, d_axis = cached
+        plane = wall.offset if scan_offsets is None else scan_offsets[self.scan[toward]]
+        t = (plane - o_axis) / (d_axis * wall.sign)
         rng = self.range
-        # a measurement (a return or +inf, nothing in range), not NaN
-        ok = (d_axis > 0.05) & (t > 0) & (t < self.range_max) & ~np.isnan(rng) & ~np.isneginf(rng)
-        idx = np.flatnonzero(ok)
-        t = t[idx]
+        ok = (t > 0) & (t < self.range_max[toward])
+        idx = toward[ok]
+        t, d_axis = t[ok], d_axis[ok]
+        along = wall.rot[:, wall.other]
         origin, direction, scan = self.origin[idx], self.direction[idx], self.scan[idx]
         d_along = direction[:, :2] @ along
         s = origin[:, :2] @ along + t * d_along
         z = origin[:, 2] + t * direction[:, 2] - self.floor_z[scan]
         r = rng[idx] - t            # +inf stays +inf
         return {"s": s, "z": z, "r": r, "sigma": np.maximum(self.sigma[idx], 10.0), "d_along": d_along,
-                "d_z": direction[:, 2], "d_axis": d_axis[idx], "horizontal": self.horizontal[idx], "t": t,
+                "d_z": direction[:, 2], "d_axis": d_axis, "horizontal": self.horizontal[idx], "t": t,
                 "stamp": self.stamp[idx], "scan": scan, "index": idx}
 
 
