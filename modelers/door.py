@@ -541,27 +541,35 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
     usable = usable[np.argsort(c_ref["stamp"][usable], kind="stable")]
     usable_stamp = c_ref["stamp"][usable]
     order = sorted(by_start, reverse=True)
-    found: dict[int, tuple[tuple[int, _Wall, float, float, float], tuple[float | None, float | None]]] = {}
+    matched: dict[int, tuple[int, _Wall, float, float, float]] = {}
     for start in order:
         match = [g for g in by_start[start] if abs(g[2] - ref[2]) < 30.0 and abs(g[3] - ref[3]) < 30.0]
         if match:
+            matched[start] = match[0]
+    window_edges: dict[int, tuple[float | None, float | None]] = {}
+
+    def edges_of(start: int) -> tuple[float | None, float | None]:
+        """A matched window's edges, measured when first needed (the walk back below stops early)."""
+        if start not in window_edges:
             a_i, b_i = np.searchsorted(usable_stamp, [start, start + window_ns], "left")
-            found[start] = (match[0], _window_edges(c_ref, np.sort(usable[a_i:b_i]), ref[2], ref[3]))
+            window_edges[start] = _window_edges(c_ref, np.sort(usable[a_i:b_i]), ref[2], ref[3])
+        return window_edges[start]
+
     # the reference state: the median of the latest three windows' edges (one odd window cannot set it)
-    latest = [found[start][1] for start in order if start in found][:3]
+    latest = [edges_of(start) for start in order if start in matched][:3]
     seed: list[tuple[float | None, float | None]] = [
         (_median_or_none([e[0] for e in latest]), _median_or_none([e[1] for e in latest]))]
     accepted: list[tuple[float | None, float | None]] = []
     same = []
     misses = 0
     for start in order:
-        match_edges = found.get(start)
-        edges = match_edges[1] if match_edges else (None, None)
-        if match_edges and _consistent(edges, accepted or seed):
-            accepted.append(edges)
-            same.append(match_edges[0])
-            misses = 0
-            continue
+        if start in matched:
+            edges = edges_of(start)
+            if _consistent(edges, accepted or seed):
+                accepted.append(edges)
+                same.append(matched[start])
+                misses = 0
+                continue
         misses += 1
         if misses >= 2 and same:
             break
