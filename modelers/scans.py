@@ -194,18 +194,18 @@ class PoseSource:
         return rot, trans, ok, "imu_orientation"
 
 
-def _rodrigues(vectors: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
-    """Rotate vectors (N×3) by rotation vectors (N×3), component-wise (np.cross is slow on short rows)."""
+def _rodrigues_planar(vx: np.ndarray, vy: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
+    """The in-plane vectors (vx, vy, 0) (N each) rotated by rotation vectors (N×3), component-wise
+    (Rodrigues' formula; np.cross is slow on short rows)."""
     theta = np.sqrt(np.einsum("ij,ij->i", rotvec, rotvec))
     safe = np.where(theta > 1e-12, theta, 1.0)
     kx, ky, kz = (rotvec / safe[:, None]).T
-    vx, vy, vz = vectors.T
     cos, sin = np.cos(theta), np.sin(theta)
-    kdv = (kx * vx + ky * vy + kz * vz) * (1.0 - cos)
-    out = np.empty_like(vectors)
-    out[:, 0] = vx * cos + (ky * vz - kz * vy) * sin + kx * kdv
-    out[:, 1] = vy * cos + (kz * vx - kx * vz) * sin + ky * kdv
-    out[:, 2] = vz * cos + (kx * vy - ky * vx) * sin + kz * kdv
+    kdv = (kx * vx + ky * vy) * (1.0 - cos)
+    out = np.empty((len(vx), 3))
+    out[:, 0] = vx * cos - kz * vy * sin + kx * kdv
+    out[:, 1] = vy * cos + kz * vx * sin + ky * kdv
+    out[:, 2] = (kx * vy - ky * vx) * sin + kz * kdv
     return out
 
 
@@ -237,15 +237,20 @@ def scans_to_rays(scans: Sequence[LaserScan], poses: PoseSource) -> ScanRays:
 
     scan_idx = np.repeat(np.arange(s_count), n_beams)
     beam_idx = np.concatenate([np.arange(n) for n in n_beams])
-    angles = np.concatenate([s.angles_rad() for s in scans])
+    # beam angles: one array per distinct scan geometry (LaserScan.angles_rad's formula), not per scan
+    geometry: dict[tuple[float, float, int], np.ndarray] = {}
+    for scan in scans:
+        key = (scan.angle_min_rad, scan.angle_increment_rad, len(scan.ranges_mm))
+        if key not in geometry:
+            geometry[key] = scan.angles_rad()
+    angles = np.concatenate([geometry[(s.angle_min_rad, s.angle_increment_rad, len(s.ranges_mm))] for s in scans])
     ranges = np.concatenate([np.asarray(s.ranges_mm, dtype=np.float64) for s in scans])
     # readings below the sensor's minimum are not measurements
     range_min = np.repeat([s.range_min_mm for s in scans], n_beams)
     ranges = np.where(np.isfinite(ranges) & (ranges < range_min), np.nan, ranges)
     ranges = np.where(mixed_pixels(ranges, scan_idx), np.nan, ranges)
     frac = beam_idx / np.maximum(n_beams[scan_idx] - 1, 1)
-    local = np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])
-    rotated = _rodrigues(local, frac[:, None] * rel_rotvec[scan_idx])
+    rotated = _rodrigues_planar(np.cos(angles), np.sin(angles), frac[:, None] * rel_rotvec[scan_idx])
     if len(set(n_beams.tolist())) == 1:
         # scans of one length: one batched product per scan instead of a 3×3 matrix gathered per beam
         n = int(n_beams[0])
