@@ -514,8 +514,8 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
     # each wall's crossings in time order (what _gaps reads), so that a window is a slice
     by_time = {}
     for name, c in crossings.items():
-        order = np.argsort(c["stamp"], kind="stable")
-        by_time[name] = {k: c[k][order] for k in ("stamp", "s", "z", "r", "sigma")}
+        by_stamp = np.argsort(c["stamp"], kind="stable")
+        by_time[name] = {k: c[k][by_stamp] for k in ("stamp", "s", "z", "r", "sigma")}
     for ws in starts:
         for name, c in by_time.items():
             a_i, b_i = np.searchsorted(c["stamp"], [ws, ws + window_ns], "left")

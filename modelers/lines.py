@@ -168,6 +168,8 @@ class _Moments:
 
 def _split(points: np.ndarray, sigma_mm: np.ndarray, start: int, stop: int, k_split: float,
            min_points: int, out: list[tuple[int, int]]) -> None:
+    """The split of one run, interval by interval (the direct form of :func:`_split_all`, kept as the
+    reference the tests hold it to)."""
     stack = [(start, stop)]
     while stack:
         a, b = stack.pop()
@@ -200,6 +202,7 @@ def _split(points: np.ndarray, sigma_mm: np.ndarray, start: int, stop: int, k_sp
 
 
 def _segment_from(points: np.ndarray, sigma_mm: np.ndarray, a: int, b: int, robust: bool) -> Segment:
+    """One span's fit and end points (the direct form of :func:`_segments_from`, the tests' reference)."""
     part, sig = points[a:b], sigma_mm[a:b]
     if robust:
         fit, weights = robust_fit_line(part, sig, iterations=1)
@@ -581,7 +584,7 @@ def _grouped_edge_costs(q: np.ndarray, r: np.ndarray, k: np.ndarray, sig: np.nda
     plain = np.flatnonzero(~face)
     at_plane = np.minimum(np.maximum(3.0 - rb[plain] / sb[plain], 0.0) ** 2, cap)
     step(plain, 0, j_wall[plain], at_plane)
-    out = np.zeros(n_groups * n_grid)
+    out: np.ndarray = np.zeros(n_groups * n_grid)
     fi = np.flatnonzero(face)
     if len(fi):
         qf, kf, rf, sf, rtf, jw = q[fi], k[fi], rb[fi], sb[fi], rate[fi], j_wall[fi]
