@@ -328,60 +328,72 @@ def refine_rectangle(rays: ScanRays, yaw: float, walls: dict[str, float], iterat
             near_pose = (yaw, dict(offsets))
         per_wall: dict[str, dict[str, np.ndarray]] = {}
         slopes: list[tuple[float, float]] = []
-        for _k, name in enumerate(WALL_NAMES):
-            axis = 0 if name[0] == "x" else 1
+        # the two walls of an axis together (they depend on the other axis's offsets only): one group per
+        # (wall, scan), so each bincount below sums exactly what the wall's own would
+        for pair in (("x0", "x1"), ("y0", "y1")):
+            axis = 0 if pair[0][0] == "x" else 1
             other = 1 - axis
-            sign = 1.0 if name[1] == "1" else -1.0
             perp = ("y0", "y1") if axis == 0 else ("x0", "x1")
             lo, hi = offsets[perp[0]] + 150.0, offsets[perp[1]] - 150.0
-            c = offsets[name]
-            sub = near[name]
-            q = pts_w[sub] @ rot.T
-            o = org_w[sub] @ rot.T
-            band = np.maximum(4.0 * sigma[sub], 150.0 if it == 0 else 80.0)
-            cand = ((np.abs(q[:, axis] - c) < band) & (q[:, other] > lo) & (q[:, other] < hi)
-                    & (sign * (c - o[:, axis]) > 300.0))
-            idx = sub[cand]
-            q = q[cand]
-            if len(idx) < 10:
-                return None
-            g = scan[idx]
-            x = q[:, axis]
-            y = q[:, other]
+            parts = []
+            for name in pair:
+                sign = 1.0 if name[1] == "1" else -1.0
+                c = offsets[name]
+                sub = near[name]
+                q = pts_w[sub] @ rot.T
+                o = org_w[sub] @ rot.T
+                band = np.maximum(4.0 * sigma[sub], 150.0 if it == 0 else 80.0)
+                cand = ((np.abs(q[:, axis] - c) < band) & (q[:, other] > lo) & (q[:, other] < hi)
+                        & (sign * (c - o[:, axis]) > 300.0))
+                idx = sub[cand]
+                if len(idx) < 10:
+                    return None
+                parts.append((idx, q[cand]))
+            k_of = np.concatenate([np.full(len(idx), k) for k, (idx, _q) in enumerate(parts)])
+            idx = np.concatenate([p[0] for p in parts])
+            g = k_of * n_scans + scan[idx]
+            n_groups = 2 * n_scans
+            x = np.concatenate([p[1][:, axis] for p in parts])
+            y = np.concatenate([p[1][:, other] for p in parts])
             s2 = sigma[idx] ** 2
             # per-scan offset, Tukey-reweighted around that scan's own estimate (pose errors differ by scan)
-            m = np.full(n_scans, c)
+            m = np.repeat([offsets[pair[0]], offsets[pair[1]]], n_scans)
             w = 1.0 / s2
             for _ in range(4):
-                sw = np.bincount(g, w, n_scans)
-                m_new = np.bincount(g, w * x, n_scans) / np.where(sw > 0, sw, 1)
+                sw = np.bincount(g, w, n_groups)
+                m_new = np.bincount(g, w * x, n_groups) / np.where(sw > 0, sw, 1)
                 m = np.where(sw > 0, m_new, m)
                 w = _tukey((x - m[g]) / (4.0 * sigma[idx])) / s2
-            sw = np.bincount(g, w, n_scans)
-            count = np.bincount(g, (w > 0).astype(float), n_scans)
-            ybar = np.bincount(g, w * y, n_scans) / np.where(sw > 0, sw, 1)
+            sw = np.bincount(g, w, n_groups)
+            count = np.bincount(g, (w > 0).astype(float), n_groups)
+            ybar = np.bincount(g, w * y, n_groups) / np.where(sw > 0, sw, 1)
             dy = y - ybar[g]
-            sxy = np.bincount(g, w * dy * (x - m[g]), n_scans)
-            syy = np.bincount(g, w * dy * dy, n_scans)
-            span = np.zeros(n_scans)
+            sxy = np.bincount(g, w * dy * (x - m[g]), n_groups)
+            syy = np.bincount(g, w * dy * dy, n_groups)
+            span = np.zeros(n_groups)
             inl = w > 0
             if inl.any():
-                ymax = np.full(n_scans, -np.inf)
-                ymin = np.full(n_scans, np.inf)
+                ymax = np.full(n_groups, -np.inf)
+                ymin = np.full(n_groups, np.inf)
                 np.maximum.at(ymax, g[inl], y[inl])
                 np.minimum.at(ymin, g[inl], y[inl])
                 span = np.where(np.isfinite(ymax), ymax - ymin, 0.0)
-            good = (count >= 12) & (span >= 300.0)
-            if not good.any():
-                return None
-            # slope of the wall within each scan -> yaw correction (x = c + k y for an x wall)
-            kk = sxy[good] / np.where(syy[good] > 0, syy[good], np.inf)
-            kw = syy[good] / np.mean(s2)
-            corr = -kk if axis == 0 else kk
-            slopes += list(zip(corr, kw))
-            var = 1.0 / np.where(sw > 0, sw, np.inf)
-            per_wall[name] = {"m": m, "var": var, "good": good, "count": count}
-            offsets[name] = float(np.average(m[good], weights=1.0 / var[good]))
+            for k, name in enumerate(pair):
+                mine = slice(k * n_scans, (k + 1) * n_scans)
+                good = (count[mine] >= 12) & (span[mine] >= 300.0)
+                if not good.any():
+                    return None
+                # slope of the wall within each scan -> yaw correction (x = c + k y for an x wall)
+                sxy_k, syy_k = sxy[mine], syy[mine]
+                kk = sxy_k[good] / np.where(syy_k[good] > 0, syy_k[good], np.inf)
+                kw = syy_k[good] / np.mean(s2[k_of == k])
+                corr = -kk if axis == 0 else kk
+                slopes += list(zip(corr, kw))
+                sw_k = sw[mine]
+                var = 1.0 / np.where(sw_k > 0, sw_k, np.inf)
+                m_k = m[mine]
+                per_wall[name] = {"m": m_k, "var": var, "good": good, "count": count[mine]}
+                offsets[name] = float(np.average(m_k[good], weights=1.0 / var[good]))
         if it < iterations and slopes:
             corr_arr = np.array(slopes)
             med = np.median(corr_arr[:, 0])
