@@ -88,21 +88,41 @@ def scan_segments(rays: ScanRays, scans: Sequence[int] | None = None, min_length
         inputs.append((pts2, rng, rays.angle_rad[valid], sig))
         kept.append((s, valid))
     found = split_and_merge_scans(inputs, min_points=min_points, min_length_mm=min_length_mm)
-    for (pts2, rng, _ang, sig), (s, valid), segs in zip(inputs, kept, found):
-        world = rays.origin_mm[valid] + rng[:, None] * rays.direction[valid]
+    # the inliers of every segment (within 3 sigma of its in-plane line), then all 3-D fits at once
+    beams, seg_of, meta = [], [], []
+    for (pts2, _rng, _ang, sig), (s, valid), segs in zip(inputs, kept, found):
         for seg in segs:
             part = slice(seg.start, seg.stop)
-            inl = np.abs(seg.fit.distances(pts2[part])) < 3.0 * sig[part]
-            if np.count_nonzero(inl) < min_points:
+            inl = np.flatnonzero(np.abs(seg.fit.distances(pts2[part])) < 3.0 * sig[part])
+            if len(inl) < min_points:
                 continue
-            pw = world[part][inl]
-            centre = pw.mean(axis=0)
-            _, _, vt = np.linalg.svd(pw - centre, full_matrices=False)
-            axis = vt[0]
-            p0 = centre + float((pw[0] - centre) @ axis) * axis
-            p1 = centre + float((pw[-1] - centre) @ axis) * axis
-            resid = np.linalg.norm((pw - centre) - np.outer((pw - centre) @ axis, axis), axis=1)
-            out.append(Segment3D(s, p0, p1, valid[part][inl], float(np.sqrt(np.mean(resid**2)))))
+            beams.append(valid[seg.start + inl])
+            seg_of.append(np.full(len(inl), len(meta)))
+            meta.append(s)
+    if not meta:
+        return out
+    flat = np.concatenate(beams)
+    which = np.concatenate(seg_of)
+    n_segs = len(meta)
+    pw = rays.origin_mm[flat] + rays.range_mm[flat, None] * rays.direction[flat]
+    counts = np.bincount(which, minlength=n_segs).astype(float)
+    centre = np.stack([np.bincount(which, pw[:, k], n_segs) for k in range(3)], axis=1) / counts[:, None]
+    d = pw - centre[which]
+    # the principal axis of each segment's points: the top eigenvector of its scatter matrix
+    scatter = np.zeros((n_segs, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            scatter[:, i, j] = scatter[:, j, i] = np.bincount(which, d[:, i] * d[:, j], n_segs)
+    axis = np.linalg.eigh(scatter)[1][:, :, 2]
+    along = np.einsum("ij,ij->i", d, axis[which])
+    resid2 = np.einsum("ij,ij->i", d, d) - along**2
+    rms = np.sqrt(np.maximum(np.bincount(which, resid2, n_segs) / counts, 0.0))
+    starts = np.concatenate([[0], np.cumsum(counts.astype(int))[:-1]])
+    ends = starts + counts.astype(int) - 1
+    p0 = centre + along[starts, None] * axis
+    p1 = centre + along[ends, None] * axis
+    for i, s in enumerate(meta):
+        out.append(Segment3D(s, p0[i], p1[i], beams[i], float(rms[i])))
     return out
 
 

@@ -114,8 +114,11 @@ class TableModeler(Modeler):
         # a return at the top's height on a wall or a leg is not the top: the top is flat along the scan
         hit &= _flat_along_scan(rays)[ok]
         # nor is one under a surface that goes on upwards (a wall next to the table's end)
-        ret_xy = rays.origin_mm[ok, :2] + np.nan_to_num(rays.range_mm[ok], posinf=0.0)[:, None] * dirs[:, :2]
-        hit &= ~_below_something(rays, floor, height, ret_xy)
+        hit_idx = np.flatnonzero(hit)
+        ok_idx = np.flatnonzero(ok)[hit_idx]
+        ret_xy = rays.origin_mm[ok_idx, :2] + np.nan_to_num(rays.range_mm[ok_idx], posinf=0.0)[:, None] * \
+            rays.direction[ok_idx, :2]
+        hit[hit_idx[_below_something(rays, floor, height, ret_xy)]] = False
         if np.count_nonzero(hit) < 30:
             return self.cannot_model("the table top was hit by too few beams to outline it", stamp,
                                      height_mm=round(height, 1))
