@@ -89,7 +89,9 @@ def scan_segments(rays: ScanRays, scans: Sequence[int] | None = None, min_length
         kept.append((s, valid))
     found = split_and_merge_scans(inputs, min_points=min_points, min_length_mm=min_length_mm)
     # the inliers of every segment (within 3 sigma of its in-plane line), then all 3-D fits at once
-    beams, seg_of, meta = [], [], []
+    beams: list[np.ndarray] = []
+    seg_of: list[np.ndarray] = []
+    meta: list[int] = []
     for (pts2, _rng, _ang, sig), (s, valid), segs in zip(inputs, kept, found):
         for seg in segs:
             part = slice(seg.start, seg.stop)

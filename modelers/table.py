@@ -193,9 +193,10 @@ def _below_something(rays: ScanRays, floor: np.ndarray, height: float, xy: np.nd
                      cell_mm: float = 50.0) -> np.ndarray:
     """For returns at ``xy``: whether some return lies above the top's height (60-1500 mm over it) in
     the same 50 mm cell: a vertical surface, not a table top."""
-    pts = rays.points_mm()
-    z = pts[:, 2] - floor[rays.scan[rays.valid]]
-    above = pts[(z > height + 60.0) & (z < height + 1500.0), :2]
+    valid = np.flatnonzero(rays.valid)
+    z = rays.origin_mm[valid, 2] + rays.range_mm[valid] * rays.direction[valid, 2] - floor[rays.scan[valid]]
+    up = valid[(z > height + 60.0) & (z < height + 1500.0)]
+    above = rays.origin_mm[up, :2] + rays.range_mm[up, None] * rays.direction[up, :2]
     if not len(above) or not len(xy):
         return np.zeros(len(xy), bool)
     return np.isin(_cell_keys(xy, cell_mm), _cell_keys(above, cell_mm))
