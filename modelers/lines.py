@@ -316,28 +316,20 @@ def split_and_merge_scans(scans: Sequence[tuple[np.ndarray, np.ndarray, np.ndarr
         prepared.append((pts, rng, np.asarray(beam_angle_rad, dtype=float), sig))
     sizes = np.array([len(p[0]) for p in prepared], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(sizes)])
-    runs: list[tuple[int, int]] = []
-    run_scan: list[int] = []
-    for i, (pts, rng, ang, sig) in enumerate(prepared):
-        if len(pts) < min_points:
-            continue
-        cuts = breakpoints(pts, rng, ang, sig)
-        bounds = np.concatenate([[0], cuts, [len(pts)]]).astype(np.int64) + offsets[i]
-        runs += list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
-        run_scan += [i] * (len(bounds) - 1)
     out: list[list[Segment]] = [[] for _ in prepared]
-    if not runs:
+    used = np.flatnonzero(sizes >= min_points)
+    if not len(used):
         return out
     all_pts = np.concatenate([p[0] for p in prepared])
     all_sig = np.concatenate([p[3] for p in prepared])
-    leaves = _split_all(all_pts, all_sig, np.array(runs, dtype=np.int64), k_split, min_points)
+    runs, run_scan = _runs_of(prepared, used, offsets)
+    leaves = _split_all(all_pts, all_sig, runs, k_split, min_points)
     # leaves in scan order, each with its run (runs are disjoint and ordered)
-    run_starts = np.array([r[0] for r in runs], dtype=np.int64)
-    leaf_run = np.searchsorted(run_starts, leaves[:, 0], "right") - 1
+    leaf_run = np.searchsorted(runs[:, 0], leaves[:, 0], "right") - 1
     cos_limit = math.cos(math.radians(merge_angle_deg))
     spans: list[tuple[int, int]] = []
     span_scan: list[int] = []
-    leaf_scan = np.asarray(run_scan, dtype=np.int64)[leaf_run]
+    leaf_scan = run_scan[leaf_run]
     bounds_by_scan = np.searchsorted(leaf_scan, np.arange(len(prepared) + 1), "left")
     for i, (pts, _rng, _ang, sig) in enumerate(prepared):
         lo_leaf, hi_leaf = int(bounds_by_scan[i]), int(bounds_by_scan[i + 1])
@@ -371,6 +363,51 @@ def split_and_merge_scans(scans: Sequence[tuple[np.ndarray, np.ndarray, np.ndarr
     return out
 
 
+def _runs_of(prepared: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], used: np.ndarray,
+             offsets: np.ndarray, lambda_deg: float = 10.0, max_missing_beams: int = 3
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`breakpoints` of the scans ``used`` at once: the runs between breakpoints as K×2 spans of the
+    concatenated points (``offsets``: each scan's first index), and each run's scan."""
+    pts = np.concatenate([prepared[i][0] for i in used])
+    rng = np.concatenate([prepared[i][1] for i in used])
+    ang = np.concatenate([prepared[i][2] for i in used])
+    sig = np.concatenate([prepared[i][3] for i in used])
+    sizes = np.array([len(prepared[i][0]) for i in used], dtype=np.int64)
+    local_start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    # neighbour pairs within a scan: pair j joins point j and j+1 of the concatenation
+    pair_scan = np.repeat(np.arange(len(used)), sizes - 1)
+    pair = np.concatenate([np.arange(a, a + n - 1) for a, n in zip(local_start.tolist(), sizes.tolist())])
+    step = np.abs(ang[pair + 1] - ang[pair])
+    lam = np.deg2rad(lambda_deg)
+    r_prev = np.minimum(rng[pair], rng[pair + 1])
+    dphi = np.minimum(step, lam * 0.9)
+    limit = r_prev * np.sin(dphi) / np.sin(lam - dphi) + 3.0 * np.maximum(sig[pair], sig[pair + 1])
+    gap = np.linalg.norm(pts[pair + 1] - pts[pair], axis=1)
+    # each scan's median step (np.median's: the mean of the middle two of an even count)
+    order = np.lexsort((step, pair_scan))
+    counts = sizes - 1
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    s_sorted = step[order]
+    lo_mid = s_sorted[first + (counts - 1) // 2]
+    hi_mid = s_sorted[first + counts // 2]
+    typical = np.where(counts % 2 == 1, lo_mid, (lo_mid + hi_mid) / 2.0)
+    typical_pair = typical[pair_scan]
+    missing = (typical_pair > 0) & (step > (max_missing_beams + 0.5) * typical_pair)
+    cut = pair[(gap > limit) | missing] + 1          # a new run starts at this point
+    # runs: every scan's start and its cuts, in order, to the next start
+    global_start = offsets[used]
+    cut_scan = pair_scan[(gap > limit) | missing]
+    starts = np.concatenate([local_start, cut])
+    start_scan = np.concatenate([np.arange(len(used)), cut_scan])
+    order = np.lexsort((starts, start_scan))
+    starts, start_scan = starts[order], start_scan[order]
+    ends = np.concatenate([starts[1:], [0]])
+    last_of_scan = np.concatenate([start_scan[1:] != start_scan[:-1], [True]])
+    ends = np.where(last_of_scan, (local_start + sizes)[start_scan], ends)
+    shift = (global_start - local_start)[start_scan]
+    return np.column_stack([starts + shift, ends + shift]), used[start_scan]
+
+
 def _split_all(points: np.ndarray, sigma_mm: np.ndarray, runs: np.ndarray, k_split: float, min_points: int
                ) -> np.ndarray:
     """The split step of :func:`_split` for many runs at once, level by level: K×2 leaf spans [a, b),
@@ -378,7 +415,9 @@ def _split_all(points: np.ndarray, sigma_mm: np.ndarray, runs: np.ndarray, k_spl
     exceeds ``k_split``; both halves keep the split point."""
     leaves = []
     active = runs[(runs[:, 1] - runs[:, 0]) >= min_points]
-    root5 = math.sqrt(5.0)
+    # each point's noise threshold and coordinates, gathered once per level below
+    limit = k_split * sigma_mm / math.sqrt(5.0)
+    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
     while len(active):
         a, b = active[:, 0], active[:, 1]
         n = b - a
@@ -398,20 +437,22 @@ def _split_all(points: np.ndarray, sigma_mm: np.ndarray, runs: np.ndarray, k_spl
         starts = np.cumsum(n) - n
         local = np.arange(int(n.sum())) - np.repeat(starts, n)
         idx = local + a[span_id]
-        dx = points[idx, 0] - p[span_id, 0]
-        dy = points[idx, 1] - p[span_id, 1]
+        dx = px[idx] - p[:, 0][span_id]
+        dy = py[idx] - p[:, 1][span_id]
         tiny = norm < 1e-9
         safe = np.where(tiny, 1.0, norm)
-        dist = np.where(tiny[span_id], np.hypot(dx, dy),
-                        np.abs((dx * -chord[span_id, 1] + dy * chord[span_id, 0]) / safe[span_id]))
+        dist = np.abs((dx * (-chord[:, 1])[span_id] + dy * chord[:, 0][span_id]) / safe[span_id])
+        if tiny.any():
+            dist = np.where(tiny[span_id], np.hypot(dx, dy), dist)
         # A corner is a run of points off the chord, noise is point by point: test the distance averaged
         # over 5 neighbours against its own (√5 smaller) noise, so one 3-sigma return does not split a wall.
         padded = np.concatenate([[0.0, 0.0], dist, [0.0, 0.0]])
         window = np.lib.stride_tricks.sliding_window_view(padded, 5)
         smooth = window.sum(axis=1) / 5.0
-        end = (local < 2) | (local >= n[span_id] - 2) | (n[span_id] < 5)
+        n_of = n[span_id]
+        end = (local < 2) | (local >= n_of - 2) | (n_of < 5)
         smooth = np.where(end, dist, smooth)
-        ratio = smooth / (k_split * sigma_mm[idx] / root5)
+        ratio = smooth / limit[idx]
         best = np.maximum.reduceat(ratio, starts)
         at_best = ratio == best[span_id]
         i = np.minimum.reduceat(np.where(at_best, local, np.iinfo(np.int64).max), starts)
