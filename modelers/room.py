@@ -355,7 +355,9 @@ def refine_rectangle(rays: ScanRays, yaw: float, walls: dict[str, float], iterat
             n_groups = 2 * n_scans
             x = np.concatenate([p[1][:, axis] for p in parts])
             y = np.concatenate([p[1][:, other] for p in parts])
-            s2 = sigma[idx] ** 2
+            sig_i = sigma[idx]
+            s2 = sig_i ** 2
+            scale = 4.0 * sig_i
             # per-scan offset, Tukey-reweighted around that scan's own estimate (pose errors differ by scan)
             m = np.repeat([offsets[pair[0]], offsets[pair[1]]], n_scans)
             w = 1.0 / s2
@@ -363,7 +365,7 @@ def refine_rectangle(rays: ScanRays, yaw: float, walls: dict[str, float], iterat
                 sw = np.bincount(g, w, n_groups)
                 m_new = np.bincount(g, w * x, n_groups) / np.where(sw > 0, sw, 1)
                 m = np.where(sw > 0, m_new, m)
-                w = _tukey((x - m[g]) / (4.0 * sigma[idx])) / s2
+                w = _tukey((x - m[g]) / scale) / s2
             sw = np.bincount(g, w, n_groups)
             count = np.bincount(g, (w > 0).astype(float), n_groups)
             ybar = np.bincount(g, w * y, n_groups) / np.where(sw > 0, sw, 1)
