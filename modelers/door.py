@@ -427,23 +427,34 @@ class _RaySet:
     def crossings(self, wall: _Wall, scan_offsets: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Every ray that reaches the wall's plane from inside: where (s along, z above the scan's floor) and
         what it returned. ``scan_offsets``: the plane's offset per scan (default: the wall's)."""
-        o = wall.aligned(self.origin)
-        d = wall.aligned(self.direction)
-        d_axis = d[:, wall.axis] * wall.sign               # > 0: moving outward, toward the wall
-        plane = wall.offset if scan_offsets is None else scan_offsets[self.scan]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (plane - o[:, wall.axis]) / d[:, wall.axis]
-        ok = (d_axis > 0.05) & (t > 0) & (t < self.range_max)
+        # the axis across the wall first (per wall direction, kept), the rest only for rays reaching the plane
+        key = (wall.axis, wall.sign, float(wall.yaw))
+        cached = getattr(self, "_toward", {}).get(key)
+        if cached is None:
+            across = wall.rot[:, wall.axis]
+            d_axis_all = (self.direction[:, :2] @ across) * wall.sign   # > 0: moving outward, toward the wall
+            # a measurement (a return or +inf, nothing in range), not NaN
+            toward = np.flatnonzero((d_axis_all > 0.05) & ~np.isnan(self.range) & ~np.isneginf(self.range))
+            cached = (toward, self.origin[toward, :2] @ across, d_axis_all[toward])
+            if not hasattr(self, "_toward"):
+                self._toward: dict[tuple[int, float, float], tuple[np.ndarray, ...]] = {}
+            self._toward[key] = cached
+        toward, o_axis, d_axis = cached
+        plane = wall.offset if scan_offsets is None else scan_offsets[self.scan[toward]]
+        t = (plane - o_axis) / (d_axis * wall.sign)
         rng = self.range
-        measured = np.isfinite(rng) | np.isposinf(rng)
-        ok &= measured
-        t = t[ok]
-        s = o[ok, wall.other] + t * d[ok, wall.other]
-        z = self.origin[ok, 2] + t * self.direction[ok, 2] - self.floor_z[self.scan[ok]]
-        r = np.where(np.isfinite(rng[ok]), rng[ok] - t, np.inf)
-        return {"s": s, "z": z, "r": r, "sigma": np.maximum(self.sigma[ok], 10.0), "d_along": d[ok, wall.other],
-                "d_z": self.direction[ok, 2], "d_axis": d_axis[ok], "horizontal": self.horizontal[ok], "t": t,
-                "stamp": self.stamp[ok], "scan": self.scan[ok], "index": np.flatnonzero(ok)}
+        ok = (t > 0) & (t < self.range_max[toward])
+        idx = toward[ok]
+        t, d_axis = t[ok], d_axis[ok]
+        along = wall.rot[:, wall.other]
+        origin, direction, scan = self.origin[idx], self.direction[idx], self.scan[idx]
+        d_along = direction[:, :2] @ along
+        s = origin[:, :2] @ along + t * d_along
+        z = origin[:, 2] + t * direction[:, 2] - self.floor_z[scan]
+        r = rng[idx] - t            # +inf stays +inf
+        return {"s": s, "z": z, "r": r, "sigma": np.maximum(self.sigma[idx], 10.0), "d_along": d_along,
+                "d_z": direction[:, 2], "d_axis": d_axis, "horizontal": self.horizontal[idx], "t": t,
+                "stamp": self.stamp[idx], "scan": scan, "index": idx}
 
 
 def _gaps(c: dict[str, np.ndarray], bin_mm: float = 20.0) -> list[tuple[float, float, float]]:
@@ -500,12 +511,17 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
     starts = np.arange(t0, max(t1 - window_ns, t0) + 1, window_ns // 2)   # full, half-overlapping windows
     per_window: list[tuple[int, _Wall, float, float, float]] = []
     crossings = {name: rays.crossings(w) for name, w in walls.items()}
+    # each wall's crossings in time order (what _gaps reads), so that a window is a slice
+    by_time = {}
+    for name, c in crossings.items():
+        by_stamp = np.argsort(c["stamp"], kind="stable")
+        by_time[name] = {k: c[k][by_stamp] for k in ("stamp", "s", "z", "r", "sigma")}
     for ws in starts:
-        for name, c in crossings.items():
-            m = (c["stamp"] >= ws) & (c["stamp"] < ws + window_ns)
-            if np.count_nonzero(m) < 20:
+        for name, c in by_time.items():
+            a_i, b_i = np.searchsorted(c["stamp"], [ws, ws + window_ns], "left")
+            if b_i - a_i < 20:
                 continue
-            sub = {k: v[m] for k, v in c.items()}
+            sub = {k: v[a_i:b_i] for k, v in c.items()}
             for a, b, n in _gaps(sub):
                 per_window.append((int(ws), walls[name], a, b, n))
     if not per_window:
@@ -520,28 +536,40 @@ def _open_door(rays: _RaySet, walls: dict[str, _Wall], window_ns: int = 1_000_00
         if g[1] is ref[1]:
             by_start.setdefault(g[0], []).append(g)
     c_ref = crossings[ref[1].name]
+    # the rays that can tell an edge (at door height, not stopped in front of the wall), by time
+    usable = np.flatnonzero((c_ref["z"] > 250.0) & (c_ref["z"] < 1850.0) & (c_ref["r"] > -3.0 * c_ref["sigma"]))
+    usable = usable[np.argsort(c_ref["stamp"][usable], kind="stable")]
+    usable_stamp = c_ref["stamp"][usable]
     order = sorted(by_start, reverse=True)
-    found: dict[int, tuple[tuple[int, _Wall, float, float, float], tuple[float | None, float | None]]] = {}
+    matched: dict[int, tuple[int, _Wall, float, float, float]] = {}
     for start in order:
         match = [g for g in by_start[start] if abs(g[2] - ref[2]) < 30.0 and abs(g[3] - ref[3]) < 30.0]
         if match:
-            in_window = (c_ref["stamp"] >= start) & (c_ref["stamp"] < start + window_ns)
-            found[start] = (match[0], _window_edges(c_ref, in_window, ref[2], ref[3]))
+            matched[start] = match[0]
+    window_edges: dict[int, tuple[float | None, float | None]] = {}
+
+    def edges_of(start: int) -> tuple[float | None, float | None]:
+        """A matched window's edges, measured when first needed (the walk back below stops early)."""
+        if start not in window_edges:
+            a_i, b_i = np.searchsorted(usable_stamp, [start, start + window_ns], "left")
+            window_edges[start] = _window_edges(c_ref, np.sort(usable[a_i:b_i]), ref[2], ref[3])
+        return window_edges[start]
+
     # the reference state: the median of the latest three windows' edges (one odd window cannot set it)
-    latest = [found[start][1] for start in order if start in found][:3]
+    latest = [edges_of(start) for start in order if start in matched][:3]
     seed: list[tuple[float | None, float | None]] = [
         (_median_or_none([e[0] for e in latest]), _median_or_none([e[1] for e in latest]))]
     accepted: list[tuple[float | None, float | None]] = []
     same = []
     misses = 0
     for start in order:
-        match_edges = found.get(start)
-        edges = match_edges[1] if match_edges else (None, None)
-        if match_edges and _consistent(edges, accepted or seed):
-            accepted.append(edges)
-            same.append(match_edges[0])
-            misses = 0
-            continue
+        if start in matched:
+            edges = edges_of(start)
+            if _consistent(edges, accepted or seed):
+                accepted.append(edges)
+                same.append(matched[start])
+                misses = 0
+                continue
         misses += 1
         if misses >= 2 and same:
             break
@@ -598,10 +626,10 @@ def _consistent(edges: tuple[float | None, float | None], accepted: list[tuple[f
     return False
 
 
-def _window_edges(c: dict[str, np.ndarray], m: np.ndarray, lo: float, hi: float
+def _window_edges(c: dict[str, np.ndarray], band: np.ndarray, lo: float, hi: float
                   ) -> tuple[float | None, float | None]:
-    """Both side edges from one window's rays (None where not measured), near the coarse ones."""
-    band = m & (c["z"] > 250.0) & (c["z"] < 1850.0) & (c["r"] > -3.0 * c["sigma"])
+    """Both side edges from one window's usable rays (indices into ``c``: at door height, not stopped in
+    front of the wall), None where not measured, near the coarse ones."""
     out: list[float | None] = []
     for sign, coarse in ((1.0, lo), (-1.0, hi)):
         e = opening_edge(sign * c["s"][band], c["r"][band], -sign * c["d_along"][band], c["sigma"][band],
@@ -701,43 +729,32 @@ def _scan_shifts(cross: dict[str, np.ndarray], band: np.ndarray, s_raw: np.ndarr
     the common edges before pooling them removes that error from the width (the shifts are centred, so the
     opening's position keeps the scans' average).
     """
-    from headrig.modelers.lines import _edge_costs
+    from headrig.modelers.lines import _grouped_edge_costs
 
     taus = np.arange(-search, search + step / 2, step)
     shift = np.zeros(n_scans)
-    weight = np.zeros(n_scans)
     sel = np.flatnonzero(band)
     scans = cross["scan"][sel]
-    order = np.argsort(scans, kind="stable")
-    sel, scans = sel[order], scans[order]
-    bounds = np.flatnonzero(np.diff(scans)) + 1
-    for m in np.split(sel, bounds):
-        if len(m) == 0:
+    # every scan's cost curve over the shifts at once: one group per scan
+    total = np.zeros((n_scans, len(taus)))
+    used = np.zeros(n_scans)
+    for edge, sign in ((low, 1.0), (high, -1.0)):
+        if edge is None:
             continue
-        k = int(cross["scan"][m[0]])
-        total = np.zeros(len(taus))
-        used = 0
-        for edge, sign in ((low, 1.0), (high, -1.0)):
-            if edge is None:
-                continue
-            q = sign * s_raw[m]
-            near = np.abs(q - edge.position) < search + 40.0
-            if np.count_nonzero(near) < 3:
-                continue
-            mm = m[near]
-            # the scan's rays shifted by tau against the fixed edge = the edge moved by sign*tau
-            total += _edge_costs(sign * s_raw[mm], cross["r"][mm], -sign * cross["d_along"][mm],
-                                 cross["sigma"][mm], np.maximum(cross["d_axis"][mm], 1e-3),
-                                 edge.position + sign * taus, edge.thickness)
-            used += 1
-        if used == 0:
-            continue
-        i = int(np.argmin(total))
-        flat = np.flatnonzero(total <= total[i] + 0.5)
-        shift[k] = float(np.mean(taus[flat]))
-        weight[k] = used
-    if weight.sum() > 0:
-        shift[weight > 0] -= np.average(shift[weight > 0], weights=weight[weight > 0])
+        near = np.abs(sign * s_raw[sel] - edge.position) < search + 40.0
+        enough = np.bincount(scans[near], minlength=n_scans) >= 3
+        mm = sel[near & enough[scans]]
+        # the scan's rays shifted by tau against the fixed edge = the edge moved by sign*tau
+        total += _grouped_edge_costs(sign * s_raw[mm], cross["r"][mm], -sign * cross["d_along"][mm],
+                                     cross["sigma"][mm], np.maximum(cross["d_axis"][mm], 1e-3),
+                                     edge.position + sign * taus, edge.thickness, cross["scan"][mm], n_scans)
+        used += enough
+    seen = np.flatnonzero(used > 0)
+    if len(seen):
+        t = total[seen]
+        flat = t <= t.min(axis=1, keepdims=True) + 0.5
+        shift[seen] = (flat * taus).sum(axis=1) / flat.sum(axis=1)
+        shift[seen] -= np.average(shift[seen], weights=used[seen])
     return shift
 
 

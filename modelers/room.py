@@ -43,7 +43,7 @@ from headrig.modelers.common import (
     surface_height_mm,
     text_marker,
 )
-from headrig.modelers.lines import dominant_axis_angle, range_sigma_mm, rotation_2d, split_and_merge
+from headrig.modelers.lines import dominant_axis_angle, range_sigma_mm, rotation_2d, split_and_merge_scans
 from headrig.modelers.scans import PoseSource, PoseUnavailable, ScanRays, classify_scans, evenly, rays_for
 
 #: most scans used to find the walls, and to refine them (spread evenly over the session)
@@ -211,6 +211,7 @@ def world_segments(rays: ScanRays, scans: np.ndarray) -> list[WallSegment]:
     """Split-and-merge segments of the given horizontal scans, in world x/y."""
     out: list[WallSegment] = []
     slices = rays.scan_slices()
+    inputs, origins, used = [], [], []
     for s in scans:
         sl = slices[int(s)]
         valid = np.flatnonzero(np.isfinite(rays.range_mm[sl])) + sl.start
@@ -219,9 +220,13 @@ def world_segments(rays: ScanRays, scans: np.ndarray) -> list[WallSegment]:
         rng = rays.range_mm[valid]
         pts = (rays.origin_mm[valid] + rng[:, None] * rays.direction[valid])[:, :2]
         origin = rays.start_origin_mm[int(s), :2]
-        for seg in split_and_merge(pts - origin, rng, rays.angle_rad[valid], range_sigma_mm(rng),
-                                   min_length_mm=300.0, min_points=8, robust=False):
-            out.append(WallSegment(seg.fit.normal, seg.p0 + origin, seg.p1 + origin, origin, int(s)))
+        inputs.append((pts - origin, rng, rays.angle_rad[valid], range_sigma_mm(rng)))
+        origins.append(origin)
+        used.append(int(s))
+    found = split_and_merge_scans(inputs, min_length_mm=300.0, min_points=8, robust=False)
+    for segs, origin, s in zip(found, origins, used):
+        for seg in segs:
+            out.append(WallSegment(seg.fit.normal, seg.p0 + origin, seg.p1 + origin, origin, s))
     return out
 
 
@@ -298,62 +303,99 @@ def refine_rectangle(rays: ScanRays, yaw: float, walls: dict[str, float], iterat
     n_scans = rays.scan_count
     offsets = dict(walls)
     result: dict[str, Any] = {}
+    # Each wall's candidates are looked for among the beams near it under the yaw and offsets the subset
+    # was taken with (a margin wider than any move since): the same beams as testing all, at a fraction
+    # of the cost. The subset is taken again if the yaw or an offset moved too far.
+    reach = float(max(np.abs(pts_w).max(initial=0.0), np.abs(org_w).max(initial=0.0))) * math.sqrt(2.0)
+    margin = 200.0
+    near: dict[str, np.ndarray] = {}
+    near_pose: tuple[float, dict[str, float]] | None = None
+    widest = np.maximum(4.0 * sigma, 150.0)
     for it in range(iterations + 1):
         rot = rotation_2d(-yaw)
-        q = pts_w @ rot.T
-        o = org_w @ rot.T
+        if near_pose is None or (reach * abs(yaw - near_pose[0])
+                                 + max(abs(offsets[w] - near_pose[1][w]) for w in WALL_NAMES)) > margin / 2:
+            q_all, o_all = pts_w @ rot.T, org_w @ rot.T
+            for name in WALL_NAMES:
+                axis = 0 if name[0] == "x" else 1
+                other = 1 - axis
+                sign = 1.0 if name[1] == "1" else -1.0
+                perp = ("y0", "y1") if axis == 0 else ("x0", "x1")
+                c = offsets[name]
+                near[name] = np.flatnonzero(
+                    (np.abs(q_all[:, axis] - c) < widest + margin) & (q_all[:, other] > offsets[perp[0]] - margin)
+                    & (q_all[:, other] < offsets[perp[1]] + margin) & (sign * (c - o_all[:, axis]) > 300.0 - margin))
+            near_pose = (yaw, dict(offsets))
         per_wall: dict[str, dict[str, np.ndarray]] = {}
         slopes: list[tuple[float, float]] = []
-        for _k, name in enumerate(WALL_NAMES):
-            axis = 0 if name[0] == "x" else 1
+        # the two walls of an axis together (they depend on the other axis's offsets only): one group per
+        # (wall, scan), so each bincount below sums exactly what the wall's own would
+        for pair in (("x0", "x1"), ("y0", "y1")):
+            axis = 0 if pair[0][0] == "x" else 1
             other = 1 - axis
-            sign = 1.0 if name[1] == "1" else -1.0
             perp = ("y0", "y1") if axis == 0 else ("x0", "x1")
             lo, hi = offsets[perp[0]] + 150.0, offsets[perp[1]] - 150.0
-            c = offsets[name]
-            band = np.maximum(4.0 * sigma, 150.0 if it == 0 else 80.0)
-            cand = ((np.abs(q[:, axis] - c) < band) & (q[:, other] > lo) & (q[:, other] < hi)
-                    & (sign * (c - o[:, axis]) > 300.0))
-            idx = np.flatnonzero(cand)
-            if len(idx) < 10:
-                return None
-            g = scan[idx]
-            x = q[idx, axis]
-            y = q[idx, other]
-            s2 = sigma[idx] ** 2
+            parts = []
+            for name in pair:
+                sign = 1.0 if name[1] == "1" else -1.0
+                c = offsets[name]
+                sub = near[name]
+                q = pts_w[sub] @ rot.T
+                o = org_w[sub] @ rot.T
+                band = np.maximum(4.0 * sigma[sub], 150.0 if it == 0 else 80.0)
+                cand = ((np.abs(q[:, axis] - c) < band) & (q[:, other] > lo) & (q[:, other] < hi)
+                        & (sign * (c - o[:, axis]) > 300.0))
+                idx = sub[cand]
+                if len(idx) < 10:
+                    return None
+                parts.append((idx, q[cand]))
+            k_of = np.concatenate([np.full(len(idx), k) for k, (idx, _q) in enumerate(parts)])
+            idx = np.concatenate([p[0] for p in parts])
+            g = k_of * n_scans + scan[idx]
+            n_groups = 2 * n_scans
+            x = np.concatenate([p[1][:, axis] for p in parts])
+            y = np.concatenate([p[1][:, other] for p in parts])
+            sig_i = sigma[idx]
+            s2 = sig_i ** 2
+            scale = 4.0 * sig_i
             # per-scan offset, Tukey-reweighted around that scan's own estimate (pose errors differ by scan)
-            m = np.full(n_scans, c)
+            m = np.repeat([offsets[pair[0]], offsets[pair[1]]], n_scans)
             w = 1.0 / s2
             for _ in range(4):
-                sw = np.bincount(g, w, n_scans)
-                m_new = np.bincount(g, w * x, n_scans) / np.where(sw > 0, sw, 1)
+                sw = np.bincount(g, w, n_groups)
+                m_new = np.bincount(g, w * x, n_groups) / np.where(sw > 0, sw, 1)
                 m = np.where(sw > 0, m_new, m)
-                w = _tukey((x - m[g]) / (4.0 * sigma[idx])) / s2
-            sw = np.bincount(g, w, n_scans)
-            count = np.bincount(g, (w > 0).astype(float), n_scans)
-            ybar = np.bincount(g, w * y, n_scans) / np.where(sw > 0, sw, 1)
+                w = _tukey((x - m[g]) / scale) / s2
+            sw = np.bincount(g, w, n_groups)
+            count = np.bincount(g, (w > 0).astype(float), n_groups)
+            ybar = np.bincount(g, w * y, n_groups) / np.where(sw > 0, sw, 1)
             dy = y - ybar[g]
-            sxy = np.bincount(g, w * dy * (x - m[g]), n_scans)
-            syy = np.bincount(g, w * dy * dy, n_scans)
-            span = np.zeros(n_scans)
+            sxy = np.bincount(g, w * dy * (x - m[g]), n_groups)
+            syy = np.bincount(g, w * dy * dy, n_groups)
+            span = np.zeros(n_groups)
             inl = w > 0
             if inl.any():
-                ymax = np.full(n_scans, -np.inf)
-                ymin = np.full(n_scans, np.inf)
+                ymax = np.full(n_groups, -np.inf)
+                ymin = np.full(n_groups, np.inf)
                 np.maximum.at(ymax, g[inl], y[inl])
                 np.minimum.at(ymin, g[inl], y[inl])
                 span = np.where(np.isfinite(ymax), ymax - ymin, 0.0)
-            good = (count >= 12) & (span >= 300.0)
-            if not good.any():
-                return None
-            # slope of the wall within each scan -> yaw correction (x = c + k y for an x wall)
-            kk = sxy[good] / np.where(syy[good] > 0, syy[good], np.inf)
-            kw = syy[good] / np.mean(s2)
-            corr = -kk if axis == 0 else kk
-            slopes += list(zip(corr, kw))
-            var = 1.0 / np.where(sw > 0, sw, np.inf)
-            per_wall[name] = {"m": m, "var": var, "good": good, "count": count}
-            offsets[name] = float(np.average(m[good], weights=1.0 / var[good]))
+            for k, name in enumerate(pair):
+                mine = slice(k * n_scans, (k + 1) * n_scans)
+                good = (count[mine] >= 12) & (span[mine] >= 300.0)
+                if not good.any():
+                    return None
+                # slope of the wall within each scan -> yaw correction (x = c + k y for an x wall)
+                sxy_k, syy_k = sxy[mine], syy[mine]
+                kk = sxy_k[good] / np.where(syy_k[good] > 0, syy_k[good], np.inf)
+                kw = syy_k[good] / np.mean(s2[k_of == k])
+                corr = -kk if axis == 0 else kk
+                slopes += list(zip(corr, kw))
+                sw_k = sw[mine]
+                var = 1.0 / np.where(sw_k > 0, sw_k, np.inf)
+                m_k = m[mine]
+                per_wall[name] = {"m": m_k, "var": var, "good": good, "count": count[mine]}
+                offsets[name] = float(np.average(m_k[good], weights=1.0 / var[good]))
         if it < iterations and slopes:
             corr_arr = np.array(slopes)
             med = np.median(corr_arr[:, 0])

@@ -114,8 +114,11 @@ class TableModeler(Modeler):
         # a return at the top's height on a wall or a leg is not the top: the top is flat along the scan
         hit &= _flat_along_scan(rays)[ok]
         # nor is one under a surface that goes on upwards (a wall next to the table's end)
-        ret_xy = rays.origin_mm[ok, :2] + np.nan_to_num(rays.range_mm[ok], posinf=0.0)[:, None] * dirs[:, :2]
-        hit &= ~_below_something(rays, floor, height, ret_xy)
+        hit_idx = np.flatnonzero(hit)
+        ok_idx = np.flatnonzero(ok)[hit_idx]
+        ret_xy = rays.origin_mm[ok_idx, :2] + np.nan_to_num(rays.range_mm[ok_idx], posinf=0.0)[:, None] * \
+            rays.direction[ok_idx, :2]
+        hit[hit_idx[_below_something(rays, floor, height, ret_xy)]] = False
         if np.count_nonzero(hit) < 30:
             return self.cannot_model("the table top was hit by too few beams to outline it", stamp,
                                      height_mm=round(height, 1))
@@ -190,14 +193,19 @@ def _below_something(rays: ScanRays, floor: np.ndarray, height: float, xy: np.nd
                      cell_mm: float = 50.0) -> np.ndarray:
     """For returns at ``xy``: whether some return lies above the top's height (60-1500 mm over it) in
     the same 50 mm cell: a vertical surface, not a table top."""
-    pts = rays.points_mm()
-    z = pts[:, 2] - floor[rays.scan[rays.valid]]
-    above = pts[(z > height + 60.0) & (z < height + 1500.0), :2]
+    valid = np.flatnonzero(rays.valid)
+    z = rays.origin_mm[valid, 2] + rays.range_mm[valid] * rays.direction[valid, 2] - floor[rays.scan[valid]]
+    up = valid[(z > height + 60.0) & (z < height + 1500.0)]
+    above = rays.origin_mm[up, :2] + rays.range_mm[up, None] * rays.direction[up, :2]
     if not len(above) or not len(xy):
         return np.zeros(len(xy), bool)
-    cells = {(int(a), int(b)) for a, b in np.floor(above / cell_mm)}
-    keys = np.floor(xy / cell_mm).astype(int)
-    return np.array([(int(a), int(b)) in cells for a, b in keys], bool)
+    return np.isin(_cell_keys(xy, cell_mm), _cell_keys(above, cell_mm))
+
+
+def _cell_keys(xy: np.ndarray, cell_mm: float) -> np.ndarray:
+    """One int64 per 2-D grid cell of each point (cells within ±2^31 of the origin: ±10^8 km at 50 mm)."""
+    cells = np.floor(xy / cell_mm).astype(np.int64)
+    return (cells[:, 0] << 32) + cells[:, 1]
 
 
 def _flat_along_scan(rays: ScanRays, max_slope: float = 0.35) -> np.ndarray:
