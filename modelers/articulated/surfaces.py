@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy import ndimage
+from scipy.spatial import distance
 
 #: Kinect-like default intrinsics for 640×480 (fx = fy = 525, principal point at the image centre);
 #: scaled with the image size when a depth image arrives without a CameraInfo.
@@ -215,8 +217,9 @@ def compute_normals(x: np.ndarray, y: np.ndarray, z: np.ndarray, params: Segment
 def edge_mask(z: np.ndarray, normals: np.ndarray, params: SegmentationParams,
               jump_mm: np.ndarray) -> np.ndarray:
     """True where a grid pixel is not inside a smooth surface (equation 1 broken, or no data)."""
-    edges = ~(z > 0)
-    edges |= ~np.any(normals != 0, axis=2)
+    nx, ny, nz = cv2.split(normals)
+    # pixels without a normal have all three components 0
+    edges = (z <= 0) | ((nx == 0) & (ny == 0) & (nz == 0))
     # depth jumps between 4-neighbours: the farther pixel of the pair is the edge
     dz = z[:, 1:] - z[:, :-1]
     jump = np.abs(dz) > jump_mm[:, 1:]
@@ -229,10 +232,12 @@ def edge_mask(z: np.ndarray, normals: np.ndarray, params: SegmentationParams,
     # normals n = m = patch_px apart: the midpoint breaks when they differ by more than the threshold
     s = max(1, int(params.patch_px / params.ref_step))
     cos_thr = np.float32(np.cos(np.radians(params.angle_threshold_deg)))
-    dot = np.einsum("ijk,ijk->ij", normals[:, 2 * s:], normals[:, :-2 * s])
-    edges[:, s:-s] |= dot < cos_thr
-    dot = np.einsum("ijk,ijk->ij", normals[2 * s:], normals[:-2 * s])
-    edges[s:-s] |= dot < cos_thr
+    def dot(a: tuple[slice, slice], b: tuple[slice, slice]) -> np.ndarray:
+        return cv2.add(cv2.add(cv2.multiply(nx[a], nx[b]), cv2.multiply(ny[a], ny[b])), cv2.multiply(nz[a], nz[b]))
+
+    cols, rows = slice(None), slice(None)
+    edges[:, s:-s] |= dot((cols, slice(2 * s, None)), (cols, slice(None, -2 * s))) < cos_thr
+    edges[s:-s] |= dot((slice(2 * s, None), rows), (slice(None, -2 * s), rows)) < cos_thr
     return edges
 
 
@@ -253,9 +258,13 @@ def grow_labels(labels: np.ndarray, z: np.ndarray, jump_mm: np.ndarray, normals:
     flat_z = pad_z.ravel()
     flat_thr = pad_thr.ravel()
     flat_n = pad_n.reshape(-1, 3)
-    todo = np.flatnonzero((flat_lab == 0) & (flat_z > 0))
+    todo_mask = (pad_lab == 0) & (pad_z > 0)
     offsets = (1, -1, w + 2, -(w + 2))
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
     for _ in range(iterations):
+        # only unlabelled pixels with a labelled 4-neighbour can be reached this round
+        near = cv2.dilate((pad_lab > 0).view(np.uint8), cross)
+        todo = np.flatnonzero(todo_mask & near.view(bool))
         if todo.size == 0:
             break
         new_lab = np.zeros(todo.size, np.int32)
@@ -275,7 +284,7 @@ def grow_labels(labels: np.ndarray, z: np.ndarray, jump_mm: np.ndarray, normals:
         if not got.any():
             break
         flat_lab[todo[got]] = new_lab[got]
-        todo = todo[~got]
+        todo_mask.ravel()[todo[got]] = False
     labels[...] = pad_lab[1:-1, 1:-1]
 
 
@@ -340,22 +349,26 @@ def describe_surfaces(labels: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.nd
     px = x.ravel().astype(np.float64)
     py = y.ravel().astype(np.float64)
     pz = z.ravel().astype(np.float64)
-    count = np.bincount(flat, minlength=n_lab).astype(np.float64)
+    nflat = normals.reshape(-1, 3)
+    # a fixed sparse lattice of pixels supplies the point samples (no sort of every pixel)
+    lattice = _sample_lattice(h, w)
+    lsel = lattice[flat[lattice] > 0]
+    sorder, sstarts = _group(flat[lsel], n_lab)
+    # second moments about a per-frame reference point near the data keep the float64 cancellation harmless
+    lab = flat.astype(np.intp)
+    count = np.bincount(lab, minlength=n_lab).astype(np.float64)
     cnt = np.maximum(count, 1.0)
-    sums = [np.bincount(flat, a, n_lab) / cnt for a in (px, py, pz)]
-    mean = np.stack(sums, axis=1)
-    # second moments about a per-frame reference point keep the float64 cancellation harmless
-    ref = mean[1:][count[1:] > 0].mean(axis=0) if np.any(count[1:] > 0) else np.zeros(3)
+    ref = np.array([px[lsel].mean(), py[lsel].mean(), pz[lsel].mean()]) if lsel.size else np.zeros(3)
     qx, qy, qz = px - ref[0], py - ref[1], pz - ref[2]
+    mc = np.stack([np.bincount(lab, a, n_lab) / cnt for a in (qx, qy, qz)], axis=1)
+    mean = mc + ref
     cov = np.empty((n_lab, 3, 3))
-    mc = mean - ref
     for i, j, a, b in ((0, 0, qx, qx), (0, 1, qx, qy), (0, 2, qx, qz), (1, 1, qy, qy), (1, 2, qy, qz),
                        (2, 2, qz, qz)):
-        c = np.bincount(flat, a * b, n_lab) / cnt - mc[:, i] * mc[:, j]
+        c = np.bincount(lab, a * b, n_lab) / cnt - mc[:, i] * mc[:, j]
         cov[:, i, j] = c
         cov[:, j, i] = c
-    nflat = normals.reshape(-1, 3)
-    mean_n = np.stack([np.bincount(flat, nflat[:, k], n_lab) for k in range(3)], axis=1)
+    mean_n = np.stack([np.bincount(lab, nflat[:, k], n_lab) for k in range(3)], axis=1)
     vals, vecs = _sym_eigh(cov[1:])
     vals = np.maximum(vals, 0.0)
 
@@ -369,16 +382,7 @@ def describe_surfaces(labels: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.nd
     boundary[:-1] |= ne
     bsel = np.flatnonzero(boundary.ravel() & (flat > 0))
     border, bstarts = _group(flat[bsel], n_lab)
-    # a fixed sparse lattice of pixels supplies the point samples (no sort of every pixel)
-    lattice = _sample_lattice(h, w)
-    lsel = lattice[flat[lattice] > 0]
-    sorder, sstarts = _group(flat[lsel], n_lab)
-    cols = np.arange(w) * params.step
-    rows = np.arange(h) * params.step
-    xs_any = np.zeros((n_lab, w), bool)
-    ys_any = np.zeros((n_lab, h), bool)
-    xs_any[labels, np.broadcast_to(np.arange(w)[None, :], labels.shape)] = True
-    ys_any[labels, np.broadcast_to(np.arange(h)[:, None], labels.shape)] = True
+    boxes = ndimage.find_objects(labels, max_label=n_lab - 1)
 
     surfaces: list[Surface] = []
     for k in range(1, n_lab):
@@ -397,8 +401,9 @@ def describe_surfaces(labels: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.nd
         if bidx.size > params.contour_points:
             bidx = bidx[:: int(np.ceil(bidx.size / params.contour_points))]
         norm_len = float(np.linalg.norm(mn))
-        xi = np.flatnonzero(xs_any[k])
-        yi = np.flatnonzero(ys_any[k])
+        box = boxes[k - 1]
+        assert box is not None
+        rs, cs = box
         surfaces.append(Surface(
             label=k, n_px=int(count[k]), centre_mm=mean[k].copy(), axes=axes, sigmas_mm=sig,
             area_mm2=float(np.pi * 4.0 * sig[0] * sig[1]),
@@ -406,7 +411,8 @@ def describe_surfaces(labels: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.nd
             contour_mm=np.stack([px[bidx], py[bidx], pz[bidx]], axis=1),
             sample_mm=np.stack([px[sidx], py[sidx], pz[sidx]], axis=1),
             sample_normals=nflat[sidx].astype(np.float64),
-            bbox_px=(int(cols[xi[0]]), int(rows[yi[0]]), int(cols[xi[-1]]), int(rows[yi[-1]])),
+            bbox_px=(cs.start * params.step, rs.start * params.step, (cs.stop - 1) * params.step,
+                     (rs.stop - 1) * params.step),
         ))
     return surfaces
 
@@ -515,7 +521,7 @@ def merge_occluded_coplanar(surfaces: list[Surface], labels: np.ndarray, z: np.n
             if len(pa) == 0 or len(pb) == 0:
                 continue
             # nearest contour points (image plane, grid pixels)
-            d2 = ((pa[:, None, :] - pb[None, :, :]) ** 2).sum(axis=2)
+            d2 = distance.cdist(pa, pb, "sqeuclidean")
             k = int(np.argmin(d2))
             qa, qb = pa[k // len(pb)], pb[k % len(pb)]
             ca, cb = sa.contour_mm[k // len(pb)], sb.contour_mm[k % len(pb)]
