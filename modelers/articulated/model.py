@@ -934,6 +934,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
             if inside_hinge.sum() >= 50:
                 part_pts = part_pts[inside_hinge]
                 box = _refit_box(box, part_pts)
+        _tick("hinge")
         # the front (the reference surface) outlines the part: whatever moved along beyond it in its
         # plane — a helper's hand and arm, an operator walking round with the door — is not part
         # (its pixels that recur in other key frames: a closed front merged with the body's face
@@ -961,6 +962,7 @@ def model_part(frames: list[FrameData], tracking: TrackingResult, p: ModelingPar
                     full_pix[f] = (canon[k], uv[k])
                 part_pts = part_pts[inside]
                 box = _refit_box(box, part_pts)
+        _tick("window")
         if len(full_pix) >= 2:
             box = _union_of_views(box, full_pix, frames, joint, u, a, pose_states)
     _tick("outline")
@@ -1180,14 +1182,38 @@ def _consistent_voxels(clouds: list[np.ndarray], states: list[float], voxel_mm: 
     """Per cloud, the points whose voxel is also occupied in another cloud. Points near a hinge axis
     (``near_axis`` masks) must recur in a cloud of a clearly different joint state (half the observed
     range away): there, background barely moves between close states and would pass."""
-    keys = []
-    for c in clouds:
-        v = np.floor(c / voxel_mm).astype(np.int64)
-        keys.append((v[:, 0] * 1_000_003 + v[:, 1]) * 1_000_033 + v[:, 2])
-    uniq = [np.unique(k) for k in keys]
+    vox = [np.floor(c / voxel_mm).astype(np.int64) for c in clouds]
     st = np.asarray(states, float)
     span = float(np.ptp(st)) if len(st) else 0.0
+    lo = np.min([v.min(axis=0) for v in vox if len(v)], axis=0) if any(len(v) for v in vox) else np.zeros(3, int)
+    hi = np.max([v.max(axis=0) for v in vox if len(v)], axis=0) if any(len(v) for v in vox) else np.zeros(3, int)
+    dims = hi - lo + 1
+    if int(np.prod(dims)) * len(vox) > 32_000_000:      # a cloud spread far: hash the voxels instead
+        return _consistent_voxels_sparse(vox, st, span, near_axis)
+    # the clouds lie in one box: a dense occupancy grid per cloud, one linear index per point
+    keys = [((v[:, 0] - lo[0]) * dims[1] + (v[:, 1] - lo[1])) * dims[2] + (v[:, 2] - lo[2]) for v in vox]
+    occupied = np.zeros((len(keys), int(np.prod(dims))), bool)
+    for i, k in enumerate(keys):
+        occupied[i, k] = True
     # in how many clouds each voxel is occupied: a point recurs when its voxel is in two or more
+    n_clouds = occupied.sum(axis=0, dtype=np.int32)
+    out = []
+    for i, k in enumerate(keys):
+        others = [j for j in range(len(keys)) if j != i]
+        keep = n_clouds[k] >= 2
+        if near_axis is not None and near_axis[i].any():
+            far = [j for j in others if abs(st[j] - st[i]) >= 0.5 * span] or others
+            near = near_axis[i]
+            keep[near] = occupied[far][:, k[near]].any(axis=0)
+        out.append(keep)
+    return out
+
+
+def _consistent_voxels_sparse(vox: list[np.ndarray], st: np.ndarray, span: float,
+                              near_axis: list[np.ndarray] | None) -> list[np.ndarray]:
+    """:func:`_consistent_voxels` with hashed voxel keys (clouds too spread out for a dense grid)."""
+    keys = [(v[:, 0] * 1_000_003 + v[:, 1]) * 1_000_033 + v[:, 2] for v in vox]
+    uniq = [np.unique(k) for k in keys]
     all_keys, n_clouds = np.unique(np.concatenate(uniq), return_counts=True)
     out = []
     for i, k in enumerate(keys):
