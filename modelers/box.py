@@ -27,6 +27,7 @@ along its vertical edge); longest first if no face was seen upright.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -290,13 +291,11 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
     bounds: list[list[float]] = [[], [], []]
     for i, pair in assignment.items():
         for k in (0, 1):
-            length = faces[i].lengths[k]
-            full = faces[i].reliable[k] and length >= dims[pair[k]] * (1 - AGREEMENT)
-            (values if full else bounds)[pair[k]].append(length)
+            (values if faces[i].reliable[k] else bounds)[pair[k]].append(faces[i].lengths[k])
     out, lower_only = [], []
     for k in range(3):
         if values[k]:
-            out.append(float(np.median(values[k])))
+            out.append(consensus_length(values[k], bounds[k]))
             lower_only.append(False)
         else:
             out.append(float(max(bounds[k])))
@@ -307,6 +306,36 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
 
 #: a hand can hide up to this fraction of a face's length
 MAX_HIDDEN = 0.25
+
+#: two measurements of one edge agree within this fraction (stereo noise on a face is ~1 %)
+CONSENSUS = 0.03
+
+
+def consensus_length(values: Sequence[float], bounds: Sequence[float] = ()) -> float:
+    """One box edge from the faces that measured it (``values``) and those that saw it only in part
+    (``bounds``: lower bounds).
+
+    A face can under-measure an edge by a lot (the hand hid its bottom) and, rarely, over-measure it
+    (a hand or the background continuing the face's plane), so neither the maximum nor the median
+    is right when the faces disagree. The measurements are grouped into clusters agreeing within
+    ``CONSENSUS``; a bound near a cluster (within the same tolerance) corroborates it. The estimate is
+    the longest cluster corroborated by two or more faces (a hand shortens independently in each view,
+    so two faces agreeing are the edge, not two equal accidents) — its median; without any such
+    agreement, the longest measurement (the paper's "maximum of all faces").
+    """
+    ordered = sorted(values)
+    clusters: list[list[float]] = []
+    for v in ordered:
+        if clusters and v <= float(np.median(clusters[-1])) * (1 + CONSENSUS):
+            clusters[-1].append(v)
+        else:
+            clusters.append([v])
+    for cluster in reversed(clusters):
+        centre = float(np.median(cluster))
+        support = len(cluster) + sum(abs(b - centre) <= CONSENSUS * centre for b in bounds)
+        if support >= 2:
+            return centre
+    return float(ordered[-1])
 
 
 def _face_error(face: Face, dims: np.ndarray, pair: tuple[int, int]) -> float | None:

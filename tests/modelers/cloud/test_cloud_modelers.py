@@ -164,3 +164,15 @@ def test_object_never_shown_is_a_clear_cannot_model(cls, says: str) -> None:
     r, _ = run(cls, shots, rng)
     assert not r["ok"]
     assert r["reason"].startswith(f"cannot model: {says}"), r["reason"]
+
+
+def test_box_edge_is_the_consensus_of_faces_not_their_maximum() -> None:
+    from headrig.modelers.box import consensus_length
+
+    # two faces agree, one over-measured (the background continued its plane), one hand-shortened
+    assert consensus_length([300.2, 269.2, 235.7], [266.6]) == pytest.approx(269.2)
+    assert consensus_length([257.9, 257.7, 240.5, 234.8]) == pytest.approx(257.8)
+    # the hand shortened two views alike, but the edge itself was measured twice, longer
+    assert consensus_length([236.0, 238.0, 261.0, 262.0]) == pytest.approx(261.5)
+    # no two faces agree: the longest measurement (the hand only shortens)
+    assert consensus_length([240.0, 261.0]) == pytest.approx(261.0)
