@@ -16,9 +16,12 @@ Per hold (a still view, :mod:`headrig.modelers.handheld`):
 Composition: the box has three edge lengths; every face shows two of them. The faces are assigned to
 length pairs so that parallel faces agree within 10 % (the paper's constancy) — a face may be shorter
 than its box length where the hand hid part of it, never longer — adjacent faces seen together share
-the edge along their common line, and every length is measured by some face. A length
-seen only as a lower bound (the bottom hidden in every view) takes the largest bound — the paper's "height
-is the maximum height of all faces" — and the hidden bottom face is the top face's twin.
+the edge along their common line, and every length is measured by some face. Each length is then
+the consensus of the faces showing it (:func:`consensus_length`): the longest group of measurements
+agreeing within 3 % and corroborated by two faces, so that neither a hand-shortened face (the median
+would follow it) nor a single over-measuring one (the maximum would) sets it; the paper's "maximum of
+all faces" only when no two agree. A length seen only as a lower bound (the bottom hidden in every
+view) is the same consensus of its bounds, and the hidden bottom face is the top face's twin.
 
 Output keys: ``{"mode": "box", "size_mm": [width, depth, height]}`` as the box was first shown (height
 along its vertical edge); longest first if no face was seen upright.
@@ -298,7 +301,8 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
             out.append(consensus_length(values[k], bounds[k]))
             lower_only.append(False)
         else:
-            out.append(float(max(bounds[k])))
+            # only bounds: they too can over-measure, so the same consensus (the longest corroborated)
+            out.append(consensus_length(bounds[k]))
             lower_only.append(True)
     return BoxComposition((out[0], out[1], out[2]), assignment, tuple(rejected),
                           (lower_only[0], lower_only[1], lower_only[2]))
