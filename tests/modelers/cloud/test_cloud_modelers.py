@@ -153,10 +153,12 @@ def test_camera_info_mismatch_is_reported_not_raised() -> None:
 
 
 @pytest.mark.parametrize(("cls", "says"), [(ChairModeler, "no chair found"),
+                                           (FurnitureModeler, "no furniture front"),
                                            (CylinderModeler, "no object held still")])
 def test_object_never_shown_is_a_clear_cannot_model(cls, says: str) -> None:
     """A bare room (walls, floor) looked at for a while: the chair primitive still finds edge points to
-    fill (wall seams, corners), but what it fits is no chair; nothing is held before the camera."""
+    fill (wall seams, corners), but what it fits is no chair; the furniture's plane search finds a slab of
+    the far wall's noisy points, which hides nothing behind it; nothing is held before the camera."""
     rng = np.random.default_rng(5000)
     scene = cs.Scene(cs.room(rng))
     shots = [cs.Shot(cs.look_at((rng.uniform(-500, 500), -1000.0, 1600.0), (rng.uniform(-800, 800), 2500.0, 900.0)),
