@@ -12,7 +12,10 @@ Per hold (a still view, :mod:`headrig.modelers.handheld`):
    distances from the axis (``scipy.optimize.least_squares``, soft-L1 loss), so the axis does not stay
    at the search's error. Points on the silhouette (seen at a grazing angle, where stereo is least sure)
    are left out of the final fit.
-4. **Height**: the gap-free extent of the surface points along the axis.
+4. **Radius from the silhouette**: the viewing rays through the side's outline points are tangent to the
+   cylinder; their median distance from the refined axis is the radius (image positions are precise,
+   depths are not: the surface fit alone over-measured the radius by up to 5 mm).
+5. **Height**: the gap-free extent of the surface points along the axis.
 
 Across holds the diameter comes from the best-fitting view, the height from the tallest view that fits
 nearly as well (a hand holding the can hides part of it, never adds to it).
@@ -196,7 +199,7 @@ def _refine(points: np.ndarray, axis0: np.ndarray, point0: np.ndarray, radius0: 
 
 
 def fit_cylinder(hold: Hold, rng: np.random.Generator, opt: CylinderOptions) -> CylinderFit | None:
-    """The cylinder of one hold (steps 1-4 of the module docstring), or None."""
+    """The cylinder of one hold (steps 1-5 of the module docstring), or None."""
     pts = hold.points_mm
     if len(pts) < opt.min_points:
         return None
@@ -279,8 +282,43 @@ def _fit_from_start(hold: Hold, pts: np.ndarray, axis0: np.ndarray, point0: np.n
     d = pts - point
     res = np.linalg.norm(d - np.outer(d @ axis, axis), axis=1) - radius
     base = point + axis * lo
+    silhouette = silhouette_radius(hold, axis, point, radius, lo, hi)
+    if silhouette is not None:
+        radius = silhouette
     return CylinderFit(hold.index, base, axis, float(radius), float(hi - lo), int(on.sum()),
                        float(np.sqrt(np.mean(res[on] ** 2))), sym_score)
+
+
+def silhouette_radius(hold: Hold, axis: np.ndarray, point: np.ndarray, radius: float, lo: float, hi: float,
+                      min_points: int = 30) -> float | None:
+    """The radius from the silhouette: the median distance from the axis of the viewing rays through the
+    side's outline points (seen at a grazing angle, within 6 mm of the fitted surface, away from the rims).
+
+    Those rays are tangent to the cylinder, and a point's image position is precise where its depth is
+    not; the surface fit's radius trades off against the axis' distance from the camera (only the front
+    of the side is seen), which biased it outwards by up to 5 mm. None with too few outline points."""
+    dists = []
+    for view in hold.views:
+        p = view.points_mm
+        d = p - point
+        t = d @ axis
+        radial = d - np.outer(t, axis)
+        dist = np.linalg.norm(radial, axis=1)
+        sight = p - view.origin_mm
+        sight /= np.maximum(np.linalg.norm(sight, axis=1, keepdims=True), 1e-9)
+        facing = np.abs(np.einsum("ij,ij->i", radial / np.maximum(dist, 1e-9)[:, None], sight))
+        outline = (np.abs(dist - radius) < 6.0) & (facing < 0.35) & (t > lo + 10.0) & (t < hi - 10.0)
+        if not outline.any():
+            continue
+        ray = sight[outline]
+        normal = np.cross(ray, axis)
+        length = np.linalg.norm(normal, axis=1)
+        ok = length > 0.2  # a ray along the axis has no distance to it
+        dists.append(np.abs(normal[ok] @ (point - view.origin_mm)) / length[ok])
+    found = np.concatenate(dists) if dists else np.zeros(0)
+    if len(found) < min_points:
+        return None
+    return float(np.median(found))
 
 
 def _surface_extent(pts: np.ndarray, axis: np.ndarray, point: np.ndarray, radius: float
