@@ -57,6 +57,44 @@ class SymmetryScorer:
         else:
             self.eval_points = self.points
         self.evaluations = 0
+        self._grid = self._distance_grid() if self.points.shape[1] == 2 else None
+
+    #: cells of the 2-D distance grid per tolerance (the match test is exact to ~0.15 tolerance)
+    GRID_CELLS_PER_TOLERANCE = 5
+    GRID_MAX_CELLS = 4_000_000
+
+    def _distance_grid(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """For 2-D points, the distance from every cell of a fine grid to the nearest point (an exact
+        Euclidean distance transform): one array lookup per mirrored point instead of a KD-tree query,
+        which dominated face reconstruction. None when the points spread too far for a grid."""
+        import cv2
+
+        if len(self.points) == 0:
+            return None
+        cell = self.tolerance_mm / self.GRID_CELLS_PER_TOLERANCE
+        lo = self.points.min(axis=0) - self.tolerance_mm - cell
+        shape = np.ceil((self.points.max(axis=0) + self.tolerance_mm + cell - lo) / cell).astype(int) + 1
+        if shape[0] * shape[1] > self.GRID_MAX_CELLS:
+            return None
+        occupied = np.full((shape[1], shape[0]), 255, np.uint8)
+        ij = np.floor((self.points - lo) / cell).astype(int)
+        occupied[ij[:, 1], ij[:, 0]] = 0
+        distance = cv2.distanceTransform(occupied, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * cell
+        return distance, lo, cell
+
+    def _matched(self, mirrored: np.ndarray) -> np.ndarray:
+        """Whether a measured point lies within the tolerance of each mirrored point."""
+        if self._grid is not None:
+            distance, lo, cell = self._grid
+            ij = np.floor((mirrored - lo) / cell).astype(np.int64)
+            h, w = distance.shape
+            inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+            out = np.zeros(len(mirrored), bool)
+            # a cell's distance is its corner's to the nearest point's corner: within ~0.15 tolerance
+            out[inside] = distance[ij[inside, 1], ij[inside, 0]] <= self.tolerance_mm
+            return out
+        d, _ = self.tree.query(mirrored, k=1, distance_upper_bound=self.tolerance_mm)
+        return np.isfinite(d)
 
     def scores(self, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """Matched fraction for each candidate: ``normals`` C×D (unit rows), ``offsets`` C."""
@@ -65,9 +103,7 @@ class SymmetryScorer:
         p = self.eval_points
         signed = p @ n.T - rho  # M×C
         mirrored = p[None, :, :] - 2.0 * signed.T[:, :, None] * n[:, None, :]  # C×M×D
-        d, _ = self.tree.query(mirrored.reshape(-1, p.shape[1]), k=1,
-                               distance_upper_bound=self.tolerance_mm)
-        matched = np.isfinite(d).reshape(len(n), len(p))
+        matched = self._matched(mirrored.reshape(-1, p.shape[1])).reshape(len(n), len(p))
         counted = np.abs(signed.T) > 0.5 * self.tolerance_mm
         self.evaluations += len(n)
         return (matched & counted).sum(axis=1) / max(len(p), 1)

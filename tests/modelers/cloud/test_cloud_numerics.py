@@ -162,3 +162,24 @@ def test_rays_meet_the_plane_where_the_image_says() -> None:
     on = intersect_rays(np.zeros(3), noisy, np.array([0, 0, 1.0]), 800.0)
     assert np.allclose(on, truth, atol=1e-6)
     assert soft_score(np.zeros(3)) == pytest.approx(3.0)
+
+
+def test_symmetry_grid_lookup_agrees_with_the_kd_tree() -> None:
+    """2-D symmetry scores come from a distance grid; they must match the exact KD-tree test but for
+    points within a fraction of the tolerance of its edge."""
+    from headrig.modelers.symmetry import SymmetryScorer
+
+    rng = np.random.default_rng(3)
+    t = rng.uniform(0, 1, 600)
+    outline = np.column_stack([np.where(t < 0.5, rng.uniform(-80, 80, 600), rng.choice([-80, 80], 600)),
+                               np.where(t < 0.5, rng.choice([-50, 50], 600), rng.uniform(-50, 50, 600))])
+    outline += rng.normal(0, 1.0, outline.shape)
+    grid = SymmetryScorer(outline, 2.5, np.random.default_rng(0), 400)
+    exact = SymmetryScorer(outline, 2.5, np.random.default_rng(0), 400)
+    exact._grid = None
+    angles = rng.uniform(0, np.pi, 50)
+    normals = np.column_stack([np.cos(angles), np.sin(angles)])
+    offsets = rng.uniform(-20, 20, 50)
+    assert grid._grid is not None
+    assert np.abs(grid.scores(normals, offsets) - exact.scores(normals, offsets)).max() < 0.05
+    assert grid.scores(np.array([[1.0, 0.0]]), np.array([0.0]))[0] > 0.8  # the rectangle's own axis
