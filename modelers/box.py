@@ -225,9 +225,17 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
         return "no box face was reconstructed"
     weights = [face_weight(f) for f in faces]
     good = [f for f, w in zip(faces, weights) if w >= 0.5] or faces
-    # Candidate box lengths: every length of a good face, lower bounds too (an edge hidden in part in
-    # every view is only ever seen as one; its largest bound is then the estimate).
+    # Candidate box lengths: the lengths good faces measured; lower bounds too only when those cannot
+    # account for every edge (an edge hidden in part in every view is only ever seen as one). A side
+    # barely seen can also be over-long (the rectangle spread beyond it): as a candidate it would pull
+    # a measured length into the wrong edge.
+    measured = _clusters([face.lengths[k] for face in good for k in (0, 1) if face.reliable[k]], AGREEMENT / 2)
     candidates = _clusters([face.lengths[k] for face in good for k in (0, 1)], AGREEMENT / 2)
+    best = _search(faces, weights, measured) if measured else None
+    return _finish(faces, best if best is not None else _search(faces, weights, candidates))
+
+
+def _search(faces: list[Face], weights: list[float], candidates: list[float]) -> tuple[Any, ...] | None:
     by_hold: dict[int, list[int]] = {}
     for i, face in enumerate(faces):
         by_hold.setdefault(face.hold, []).append(i)
@@ -286,10 +294,14 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
         overall = (total, len(rejected), dims, assignment, rejected)
         if best is None or overall[:2] < best[:2]:
             best = overall
+    return best
+
+
+def _finish(faces: list[Face], best: tuple[Any, ...] | None) -> BoxComposition | str:
     if best is None:
         return ("the faces seen do not show all three edge lengths of the box; turn it to show a face "
                 "next to the one shown")
-    _, _, dims, assignment, rejected = best
+    _, _, _, assignment, rejected = best
     values: list[list[float]] = [[], [], []]
     bounds: list[list[float]] = [[], [], []]
     for i, pair in assignment.items():
