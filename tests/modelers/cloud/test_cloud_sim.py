@@ -64,6 +64,8 @@ def test_replay_of_a_log_without_the_object_says_cannot_model(tmp_path: Path, cl
     for mode in ("chair", "cylinder"):  # (all four in-process: test_cloud_modelers.py)
         replayed = cli("replay", sample, "--modeler", mode, "--json", "--no-progress")
         assert replayed.code == 0, replayed
-        (r,) = [json.loads(line) for line in replayed.out.splitlines() if line.startswith("{")]
-        assert r["mode"] == mode and r["ok"] is False
+        # the log's own modes (its room segment: the laser modelers) are modelled too; ours is one line
+        lines = [json.loads(line) for line in replayed.out.splitlines() if line.startswith("{")]
+        (r,) = [x for x in lines if x.get("mode") == mode]
+        assert r["ok"] is False
         assert r["reason"].startswith("cannot model: no stereo frames"), r["reason"]
