@@ -16,9 +16,12 @@ Per hold (a still view, :mod:`headrig.modelers.handheld`):
 Composition: the box has three edge lengths; every face shows two of them. The faces are assigned to
 length pairs so that parallel faces agree within 10 % (the paper's constancy) — a face may be shorter
 than its box length where the hand hid part of it, never longer — adjacent faces seen together share
-the edge along their common line, and every length is measured by some face. A length
-seen only as a lower bound (the bottom hidden in every view) takes the largest bound — the paper's "height
-is the maximum height of all faces" — and the hidden bottom face is the top face's twin.
+the edge along their common line, and every length is measured by some face. Each length is then
+the consensus of the faces showing it (:func:`consensus_length`): the longest group of measurements
+agreeing within 3 % and corroborated by two faces, so that neither a hand-shortened face (the median
+would follow it) nor a single over-measuring one (the maximum would) sets it; the paper's "maximum of
+all faces" only when no two agree. A length seen only as a lower bound (the bottom hidden in every
+view) is the same consensus of its bounds, and the hidden bottom face is the top face's twin.
 
 Output keys: ``{"mode": "box", "size_mm": [width, depth, height]}`` as the box was first shown (height
 along its vertical edge); longest first if no face was seen upright.
@@ -27,6 +30,7 @@ along its vertical edge); longest first if no face was seen upright.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -221,9 +225,17 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
         return "no box face was reconstructed"
     weights = [face_weight(f) for f in faces]
     good = [f for f, w in zip(faces, weights) if w >= 0.5] or faces
-    # Candidate box lengths: every length of a good face, lower bounds too (an edge hidden in part in
-    # every view is only ever seen as one; its largest bound is then the estimate).
+    # Candidate box lengths: the lengths good faces measured; lower bounds too only when those cannot
+    # account for every edge (an edge hidden in part in every view is only ever seen as one). A side
+    # barely seen can also be over-long (the rectangle spread beyond it): as a candidate it would pull
+    # a measured length into the wrong edge.
+    measured = _clusters([face.lengths[k] for face in good for k in (0, 1) if face.reliable[k]], AGREEMENT / 2)
     candidates = _clusters([face.lengths[k] for face in good for k in (0, 1)], AGREEMENT / 2)
+    best = _search(faces, weights, measured) if measured else None
+    return _finish(faces, best if best is not None else _search(faces, weights, candidates))
+
+
+def _search(faces: list[Face], weights: list[float], candidates: list[float]) -> tuple[Any, ...] | None:
     by_hold: dict[int, list[int]] = {}
     for i, face in enumerate(faces):
         by_hold.setdefault(face.hold, []).append(i)
@@ -282,24 +294,27 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
         overall = (total, len(rejected), dims, assignment, rejected)
         if best is None or overall[:2] < best[:2]:
             best = overall
+    return best
+
+
+def _finish(faces: list[Face], best: tuple[Any, ...] | None) -> BoxComposition | str:
     if best is None:
         return ("the faces seen do not show all three edge lengths of the box; turn it to show a face "
                 "next to the one shown")
-    _, _, dims, assignment, rejected = best
+    _, _, _, assignment, rejected = best
     values: list[list[float]] = [[], [], []]
     bounds: list[list[float]] = [[], [], []]
     for i, pair in assignment.items():
         for k in (0, 1):
-            length = faces[i].lengths[k]
-            full = faces[i].reliable[k] and length >= dims[pair[k]] * (1 - AGREEMENT)
-            (values if full else bounds)[pair[k]].append(length)
+            (values if faces[i].reliable[k] else bounds)[pair[k]].append(faces[i].lengths[k])
     out, lower_only = [], []
     for k in range(3):
         if values[k]:
-            out.append(float(np.median(values[k])))
+            out.append(consensus_length(values[k], bounds[k]))
             lower_only.append(False)
         else:
-            out.append(float(max(bounds[k])))
+            # only bounds: they too can over-measure, so the same consensus (the longest corroborated)
+            out.append(consensus_length(bounds[k]))
             lower_only.append(True)
     return BoxComposition((out[0], out[1], out[2]), assignment, tuple(rejected),
                           (lower_only[0], lower_only[1], lower_only[2]))
@@ -307,6 +322,36 @@ def compose_box(faces: list[Face]) -> BoxComposition | str:
 
 #: a hand can hide up to this fraction of a face's length
 MAX_HIDDEN = 0.25
+
+#: two measurements of one edge agree within this fraction (stereo noise on a face is ~1 %)
+CONSENSUS = 0.03
+
+
+def consensus_length(values: Sequence[float], bounds: Sequence[float] = ()) -> float:
+    """One box edge from the faces that measured it (``values``) and those that saw it only in part
+    (``bounds``: lower bounds).
+
+    A face can under-measure an edge by a lot (the hand hid its bottom) and, rarely, over-measure it
+    (a hand or the background continuing the face's plane), so neither the maximum nor the median
+    is right when the faces disagree. The measurements are grouped into clusters agreeing within
+    ``CONSENSUS``; a bound near a cluster (within the same tolerance) corroborates it. The estimate is
+    the longest cluster corroborated by two or more faces (a hand shortens independently in each view,
+    so two faces agreeing are the edge, not two equal accidents) — its median; without any such
+    agreement, the longest measurement (the paper's "maximum of all faces").
+    """
+    ordered = sorted(values)
+    clusters: list[list[float]] = []
+    for v in ordered:
+        if clusters and v <= float(np.median(clusters[-1])) * (1 + CONSENSUS):
+            clusters[-1].append(v)
+        else:
+            clusters.append([v])
+    for cluster in reversed(clusters):
+        centre = float(np.median(cluster))
+        support = len(cluster) + sum(abs(b - centre) <= CONSENSUS * centre for b in bounds)
+        if support >= 2:
+            return centre
+    return float(ordered[-1])
 
 
 def _face_error(face: Face, dims: np.ndarray, pair: tuple[int, int]) -> float | None:

@@ -153,10 +153,12 @@ def test_camera_info_mismatch_is_reported_not_raised() -> None:
 
 
 @pytest.mark.parametrize(("cls", "says"), [(ChairModeler, "no chair found"),
+                                           (FurnitureModeler, "no furniture front"),
                                            (CylinderModeler, "no object held still")])
 def test_object_never_shown_is_a_clear_cannot_model(cls, says: str) -> None:
     """A bare room (walls, floor) looked at for a while: the chair primitive still finds edge points to
-    fill (wall seams, corners), but what it fits is no chair; nothing is held before the camera."""
+    fill (wall seams, corners), but what it fits is no chair; the furniture's plane search finds a slab of
+    the far wall's noisy points, which hides nothing behind it; nothing is held before the camera."""
     rng = np.random.default_rng(5000)
     scene = cs.Scene(cs.room(rng))
     shots = [cs.Shot(cs.look_at((rng.uniform(-500, 500), -1000.0, 1600.0), (rng.uniform(-800, 800), 2500.0, 900.0)),
@@ -164,3 +166,15 @@ def test_object_never_shown_is_a_clear_cannot_model(cls, says: str) -> None:
     r, _ = run(cls, shots, rng)
     assert not r["ok"]
     assert r["reason"].startswith(f"cannot model: {says}"), r["reason"]
+
+
+def test_box_edge_is_the_consensus_of_faces_not_their_maximum() -> None:
+    from headrig.modelers.box import consensus_length
+
+    # two faces agree, one over-measured (the background continued its plane), one hand-shortened
+    assert consensus_length([300.2, 269.2, 235.7], [266.6]) == pytest.approx(269.2)
+    assert consensus_length([257.9, 257.7, 240.5, 234.8]) == pytest.approx(257.8)
+    # the hand shortened two views alike, but the edge itself was measured twice, longer
+    assert consensus_length([236.0, 238.0, 261.0, 262.0]) == pytest.approx(261.5)
+    # no two faces agree: the longest measurement (the hand only shortens)
+    assert consensus_length([240.0, 261.0]) == pytest.approx(261.0)
