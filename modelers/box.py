@@ -37,9 +37,9 @@ from typing import Any
 import numpy as np
 
 from headrig.messages import ModelResult
-from headrig.modelers.base import Modeler, ModelingContext, ModelOutput, TopView
+from headrig.modelers.base import ModelOutput, TopView
 from headrig.modelers.cloud_common import box_mesh
-from headrig.modelers.edges import EdgeFrame, EdgeOptions
+from headrig.modelers.edges import EdgeOptions
 from headrig.modelers.handheld import Hold, find_holds
 from headrig.modelers.planes import (
     Plane,
@@ -54,7 +54,11 @@ from headrig.modelers.planes import (
     to_plane_2d,
 )
 from headrig.modelers.symmetry import find_symmetry
-from headrig.modelers.views import PosedFrame, StereoEdgeSource, options_from, refine_plane_over_frames
+from headrig.modelers.views import (
+    EdgeFrameModeler,
+    PosedFrame,
+    refine_plane_over_frames,
+)
 
 #: parallel faces must agree within this fraction (the paper's "about 10 % of width")
 AGREEMENT = 0.10
@@ -397,33 +401,21 @@ def box_size_order(comp: BoxComposition, faces: list[Face]) -> list[float]:
     return sorted(comp.dims, reverse=True)
 
 
-class BoxModeler(Modeler):
+class BoxModeler(EdgeFrameModeler):
     """Models a hand-held box from the faces the wearer shows it by."""
 
     mode = "box"
 
-    def __init__(self, context: ModelingContext | None = None) -> None:
-        super().__init__(context)
-        self.options = options_from(BoxOptions, self.context.options, "box")
-        self.source = StereoEdgeSource(self.context.transforms,
-                                       EdgeOptions(min_depth_mm=150.0, max_depth_mm=self.options.near_mm + 100),
-                                       self.options.frame_interval_s, self.options.seed)
-        self.frames: list[EdgeFrame] = []
-        self.last_stamp_ns = 0
+    Options = BoxOptions
+    options: BoxOptions
 
-    def feed(self, topic: str, message: Any, log_time_ns: int) -> None:
-        self.frames += self.source.feed(topic, message, log_time_ns)
-        self.last_stamp_ns = max(self.last_stamp_ns, int(getattr(message, "stamp_ns", 0) or 0))
-
-    def add_frame(self, frame: EdgeFrame) -> None:
-        self.frames.append(frame)
+    def edge_options(self) -> EdgeOptions:
+        return EdgeOptions(min_depth_mm=150.0, max_depth_mm=self.options.near_mm + 100)
 
     def finish(self) -> list[ModelOutput]:
-        self.frames += self.source.flush()
-        stamp = self.last_stamp_ns or max((f.stamp_ns for f in self.frames), default=0)
-        if not self.frames:
-            return [self.cannot_model(f"no stereo frames to model a box from ({self.source.stats.describe()})",
-                                      stamp)]
+        stamp, nothing = self.collect_frames("a box")
+        if nothing is not None:
+            return [nothing]
         holds = find_holds(self.frames, self.context.transforms, near_mm=self.options.near_mm)
         if not holds:
             return [self.cannot_model(f"no object held still within {self.options.near_mm:.0f} mm of the "

@@ -29,23 +29,21 @@ frame; heights from the floor.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from headrig.messages import ModelResult
-from headrig.modelers.base import Modeler, ModelingContext, ModelOutput, TopView
+from headrig.modelers.base import ModelOutput, TopView
 from headrig.modelers.cloud_common import box_mesh, rotation_about_z, upper_mode
 from headrig.modelers.edges import EdgeFrame, EdgeOptions
 from headrig.modelers.particle import ParticleFilter, maximise, wrap_angle
 from headrig.modelers.planes import find_planes, find_rectangle, largest_segment, plane_axes, to_plane_2d
 from headrig.modelers.views import (
-    StereoEdgeSource,
+    EdgeFrameModeler,
     WorldCloud,
     floor_or_reason,
     lift_to_floor,
     merge_world,
-    options_from,
     posed_frames,
     world_from_camera_mm,
 )
@@ -369,33 +367,21 @@ def yaw_deg_from_forward(forward_rad: float) -> float:
     return float(-((-deg + 180.0) % 360.0 - 180.0))
 
 
-class ChairModeler(Modeler):
+class ChairModeler(EdgeFrameModeler):
     """Fits the abstract chair primitive to the 3-D edge points seen while the mode is on."""
 
     mode = "chair"
 
-    def __init__(self, context: ModelingContext | None = None) -> None:
-        super().__init__(context)
-        self.options = options_from(ChairOptions, self.context.options, "chair")
-        self.source = StereoEdgeSource(self.context.transforms, EdgeOptions(max_depth_mm=4000.0),
-                                       self.options.frame_interval_s, self.options.seed)
-        self.frames: list[EdgeFrame] = []
-        self.last_stamp_ns = 0
+    Options = ChairOptions
+    options: ChairOptions
 
-    def feed(self, topic: str, message: Any, log_time_ns: int) -> None:
-        self.frames += self.source.feed(topic, message, log_time_ns)
-        self.last_stamp_ns = max(self.last_stamp_ns, int(getattr(message, "stamp_ns", 0) or 0))
-
-    def add_frame(self, frame: EdgeFrame) -> None:
-        """Take an edge frame computed elsewhere (e.g. from another stereo front end)."""
-        self.frames.append(frame)
+    def edge_options(self) -> EdgeOptions:
+        return EdgeOptions(max_depth_mm=4000.0)
 
     def finish(self) -> list[ModelOutput]:
-        self.frames += self.source.flush()
-        stamp = self.last_stamp_ns or max((f.stamp_ns for f in self.frames), default=0)
-        if not self.frames:
-            return [self.cannot_model(f"no stereo frames to model a chair from ({self.source.stats.describe()})",
-                                      stamp)]
+        stamp, nothing = self.collect_frames("a chair")
+        if nothing is not None:
+            return [nothing]
         cloud = merge_world(self.frames, self.context.transforms, self.options.voxel_mm)
         if cloud.frames_used == 0:
             return [self.cannot_model(f"no camera pose in the world frame for any of {len(self.frames)} "

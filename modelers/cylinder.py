@@ -26,18 +26,17 @@ Output keys: ``{"mode": "cylinder", "diameter_mm", "height_mm"}``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from headrig.messages import ModelResult
-from headrig.modelers.base import Modeler, ModelingContext, ModelOutput, TopView
+from headrig.modelers.base import ModelOutput, TopView
 from headrig.modelers.cloud_common import cylinder_mesh
-from headrig.modelers.edges import EdgeFrame, EdgeOptions
+from headrig.modelers.edges import EdgeOptions
 from headrig.modelers.handheld import Hold, find_holds
 from headrig.modelers.symmetry import direction_grid, find_symmetry
-from headrig.modelers.views import StereoEdgeSource, options_from
+from headrig.modelers.views import EdgeFrameModeler
 
 
 @dataclass(frozen=True)
@@ -371,33 +370,21 @@ def _rim(t: np.ndarray, end: float, inward: int, reach_mm: float = 10.0) -> floa
     return float(centres[k])
 
 
-class CylinderModeler(Modeler):
+class CylinderModeler(EdgeFrameModeler):
     """Models a hand-held cylindrical object (a can, a bottle)."""
 
     mode = "cylinder"
 
-    def __init__(self, context: ModelingContext | None = None) -> None:
-        super().__init__(context)
-        self.options = options_from(CylinderOptions, self.context.options, "cylinder")
-        self.source = StereoEdgeSource(self.context.transforms,
-                                       EdgeOptions(min_depth_mm=150.0, max_depth_mm=self.options.near_mm + 100),
-                                       self.options.frame_interval_s, self.options.seed)
-        self.frames: list[EdgeFrame] = []
-        self.last_stamp_ns = 0
+    Options = CylinderOptions
+    options: CylinderOptions
 
-    def feed(self, topic: str, message: Any, log_time_ns: int) -> None:
-        self.frames += self.source.feed(topic, message, log_time_ns)
-        self.last_stamp_ns = max(self.last_stamp_ns, int(getattr(message, "stamp_ns", 0) or 0))
-
-    def add_frame(self, frame: EdgeFrame) -> None:
-        self.frames.append(frame)
+    def edge_options(self) -> EdgeOptions:
+        return EdgeOptions(min_depth_mm=150.0, max_depth_mm=self.options.near_mm + 100)
 
     def finish(self) -> list[ModelOutput]:
-        self.frames += self.source.flush()
-        stamp = self.last_stamp_ns or max((f.stamp_ns for f in self.frames), default=0)
-        if not self.frames:
-            return [self.cannot_model("no stereo frames to model a cylinder from "
-                                      f"({self.source.stats.describe()})", stamp)]
+        stamp, nothing = self.collect_frames("a cylinder")
+        if nothing is not None:
+            return [nothing]
         holds = find_holds(self.frames, self.context.transforms, near_mm=self.options.near_mm)
         if not holds:
             return [self.cannot_model(f"no object held still within {self.options.near_mm:.0f} mm of the "

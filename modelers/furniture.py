@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from headrig.messages import ModelResult
-from headrig.modelers.base import Modeler, ModelingContext, ModelOutput, TopView
+from headrig.modelers.base import ModelOutput, TopView
 from headrig.modelers.cloud_common import box_mesh, contiguous_extent
-from headrig.modelers.edges import EdgeFrame, EdgeOptions
+from headrig.modelers.edges import EdgeOptions
 from headrig.modelers.planes import (
     Plane,
     Rectangle,
@@ -44,13 +43,12 @@ from headrig.modelers.planes import (
     to_plane_2d,
 )
 from headrig.modelers.views import (
+    EdgeFrameModeler,
     PosedFrame,
-    StereoEdgeSource,
     WorldCloud,
     floor_or_reason,
     lift_to_floor,
     merge_world,
-    options_from,
     posed_frames,
     refine_plane_over_frames,
 )
@@ -337,32 +335,21 @@ def fit_furniture(cloud: WorldCloud, posed: list[PosedFrame], rng: np.random.Gen
     return FurnitureFit(rect.width, height, depth, False, plane, rect, u_axis, v_axis, origin, side_n)
 
 
-class FurnitureModeler(Modeler):
+class FurnitureModeler(EdgeFrameModeler):
     """Fits a cube to a large piece of furniture from its front (and a side, when seen)."""
 
     mode = "furniture"
 
-    def __init__(self, context: ModelingContext | None = None) -> None:
-        super().__init__(context)
-        self.options = options_from(FurnitureOptions, self.context.options, "furniture")
-        self.source = StereoEdgeSource(self.context.transforms, EdgeOptions(max_depth_mm=5000.0),
-                                       self.options.frame_interval_s, self.options.seed)
-        self.frames: list[EdgeFrame] = []
-        self.last_stamp_ns = 0
+    Options = FurnitureOptions
+    options: FurnitureOptions
 
-    def feed(self, topic: str, message: Any, log_time_ns: int) -> None:
-        self.frames += self.source.feed(topic, message, log_time_ns)
-        self.last_stamp_ns = max(self.last_stamp_ns, int(getattr(message, "stamp_ns", 0) or 0))
-
-    def add_frame(self, frame: EdgeFrame) -> None:
-        self.frames.append(frame)
+    def edge_options(self) -> EdgeOptions:
+        return EdgeOptions(max_depth_mm=5000.0)
 
     def finish(self) -> list[ModelOutput]:
-        self.frames += self.source.flush()
-        stamp = self.last_stamp_ns or max((f.stamp_ns for f in self.frames), default=0)
-        if not self.frames:
-            return [self.cannot_model("no stereo frames to model furniture from "
-                                      f"({self.source.stats.describe()})", stamp)]
+        stamp, nothing = self.collect_frames("furniture")
+        if nothing is not None:
+            return [nothing]
         cloud = merge_world(self.frames, self.context.transforms, self.options.voxel_mm)
         if cloud.frames_used == 0:
             return [self.cannot_model(f"no camera pose in the world frame for any of {len(self.frames)} "

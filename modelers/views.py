@@ -23,6 +23,7 @@ import numpy as np
 from headrig.errors import ModelError
 from headrig.fusion.transforms import RigidTransform, TransformBuffer
 from headrig.messages import CameraInfo, DepthImage, StereoFramePair
+from headrig.modelers.base import Modeler, ModelingContext, ModelOutput
 from headrig.modelers.edges import EdgeExtractor, EdgeFrame, EdgeOptions
 
 T = TypeVar("T")
@@ -142,6 +143,46 @@ class StereoEdgeSource:
             return []
         self.stats.pairs_used += 1
         return [frame]
+
+
+class EdgeFrameModeler(Modeler):
+    """A modeler over the 3-D edge frames of the stereo stream (chair, furniture, box, cylinder).
+
+    A subclass names its options dataclass (``Options``, read from the context under its mode, with
+    ``frame_interval_s`` and ``seed``) and the edge extraction it wants (``edge_options``); feeding and the
+    "no stereo frames" answer are shared.
+    """
+
+    Options: type
+
+    def __init__(self, context: ModelingContext | None = None) -> None:
+        super().__init__(context)
+        self.options: Any = options_from(self.Options, self.context.options, self.mode)
+        self.source = StereoEdgeSource(self.context.transforms, self.edge_options(),
+                                       self.options.frame_interval_s, self.options.seed)
+        self.frames: list[EdgeFrame] = []
+        self.last_stamp_ns = 0
+
+    def edge_options(self) -> EdgeOptions:
+        return EdgeOptions()
+
+    def feed(self, topic: str, message: Any, log_time_ns: int) -> None:
+        self.frames += self.source.feed(topic, message, log_time_ns)
+        self.last_stamp_ns = max(self.last_stamp_ns, int(getattr(message, "stamp_ns", 0) or 0))
+
+    def add_frame(self, frame: EdgeFrame) -> None:
+        """Take an edge frame computed elsewhere (e.g. from another stereo front end)."""
+        self.frames.append(frame)
+
+    def collect_frames(self, subject: str) -> tuple[int, ModelOutput | None]:
+        """Flush the source; the result's stamp, and a "cannot model" output when no frame came (``subject``
+        is what the reason calls the object: "a chair", "furniture")."""
+        self.frames += self.source.flush()
+        stamp = self.last_stamp_ns or max((f.stamp_ns for f in self.frames), default=0)
+        if not self.frames:
+            return stamp, self.cannot_model(f"no stereo frames to model {subject} from "
+                                            f"({self.source.stats.describe()})", stamp)
+        return stamp, None
 
 
 def world_from_camera_mm(transforms: TransformBuffer, frame_id: str, stamp_ns: int,
