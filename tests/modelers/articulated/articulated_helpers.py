@@ -5,48 +5,21 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from headrig.fusion.transforms import TransformBuffer
-from headrig.messages import CameraInfo, DepthImage, FrameTransform
+from headrig.benchmarks.articulated_accuracy import feed_sequence
 from headrig.modelers.articulated import ArticulatedModeler
 from headrig.modelers.articulated.joints import axis_angle_error_deg, line_distance
 from headrig.modelers.articulated.testscene import OBJ_ARM, OBJ_PART, Sequence
-from headrig.modelers.base import ModelingContext, ModelOutput
+from headrig.modelers.base import ModelOutput
 
-CAMERA_FRAME = "camera_depth"
 REPO = Path(__file__).resolve().parents[3]
 SHARED_ARTICULATION = REPO.parent / "shared" / "data" / "articulation" / "sturm_articulation"
-
-
-def camera_info(seq: Sequence) -> CameraInfo:
-    i = seq.intrinsics
-    k = (i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0)
-    p = (i.fx, 0.0, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0)
-    return CameraInfo(seq.stamps_ns[0], CAMERA_FRAME, i.width, i.height, "plumb_bob", (0.0,) * 5, k, p=p)
 
 
 def run_modeler(seq: Sequence, with_pose: bool = True, with_info: bool = True,
                 options: dict | None = None, encoding: str = "16UC1") -> tuple[ArticulatedModeler, list[ModelOutput]]:
     """Feed the sequence (camera info, poses on the transform buffer, depth images) and finish."""
-    tf = TransformBuffer()
-    ctx = ModelingContext(transforms=tf, options=options or {})
-    modeler = ArticulatedModeler(ctx)
-    if with_info:
-        modeler.feed("/depth/camera_info", camera_info(seq), seq.stamps_ns[0])
-    static = seq.spec.head_sway_mm <= 0
-    for i, (depth, (rot, trans), stamp) in enumerate(zip(seq.depth_mm, seq.camera_poses, seq.stamps_ns)):
-        if with_pose and (i == 0 or not static):
-            q = Rotation.from_matrix(rot).as_quat()
-            tf.add(FrameTransform(stamp, "world", CAMERA_FRAME, tuple(trans / 1000.0), tuple(q)), static=static)
-        if encoding == "16UC1":
-            msg = DepthImage(stamp, CAMERA_FRAME, depth, "16UC1", seq=i)
-        else:
-            d = depth.astype(np.float32) / 1000.0
-            d[depth == 0] = np.nan
-            msg = DepthImage(stamp, CAMERA_FRAME, d, "32FC1", seq=i)
-        modeler.feed("/depth/image", msg, stamp)
-    return modeler, modeler.finish()
+    return feed_sequence(seq, with_pose, with_info, options, encoding)
 
 
 def axis_errors(model: dict, seq: Sequence) -> tuple[float, float]:
