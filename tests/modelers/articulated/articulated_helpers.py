@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from headrig.benchmarks.articulated_accuracy import feed_sequence
+from headrig.benchmarks.articulated_accuracy import arm_share_of_movable, feed_sequence
 from headrig.modelers.articulated import ArticulatedModeler
 from headrig.modelers.articulated.joints import axis_angle_error_deg, line_distance
-from headrig.modelers.articulated.testscene import OBJ_ARM, OBJ_PART, Sequence
+from headrig.modelers.articulated.testscene import OBJ_PART, Sequence
 from headrig.modelers.base import ModelOutput
 
 REPO = Path(__file__).resolve().parents[3]
@@ -33,27 +33,8 @@ def axis_errors(model: dict, seq: Sequence) -> tuple[float, float]:
 def arm_fraction_of_movable(modeler: ArticulatedModeler, seq: Sequence) -> tuple[float, int]:
     """Largest share of arm pixels in any surface classed movable, and how many surfaces were mostly
     arm (ground-truth object ids of the rendered frames)."""
-    model = modeler.last_model
-    assert model is not None
-    worst = 0.0
-    arm_surfaces = 0
-    for t in model.tracks:
-        fractions = []
-        for f, s in zip(t.frames, t.surfaces):
-            fs = modeler._frames[f][0]
-            step = fs.step
-            ids = seq.object_ids[f][::step, ::step]
-            sel = ids[fs.labels == s.label]
-            if sel.size:
-                fractions.append(float(np.mean(sel == OBJ_ARM)))
-        if not fractions:
-            continue
-        frac = float(np.median(fractions))
-        if frac > 0.5:
-            arm_surfaces += 1
-        if t.index in model.movable_tracks:
-            worst = max(worst, frac)
-    return worst, arm_surfaces
+    assert modeler.last_model is not None
+    return arm_share_of_movable(modeler, seq)
 
 
 def part_fraction(modeler: ArticulatedModeler, seq: Sequence, track: int) -> float:
